@@ -1,0 +1,22 @@
+# @package _global_
+# Table 4.1 of the dissertation, exactly. Meant for a GPU and real KITTI:
+#   python train.py experiment=paper data=kitti data.root=/path/to/kitti/odometry
+# (without data=kitti it uses the synthetic world at its full KITTI-size preset).
+defaults:
+  - override /encoder: resnet18
+  - override /fusion: intermediate
+  - override /optimizer: adamw
+  - override /scheduler: plateau
+  - override /trainer: gpu
+
+data:
+  preset: full            # full-scale images, so crops are the full 219x1152 Eigen crop
+  batch_size: 12
+  flow_method: dis        # the dissertation used RAFT: data.flow_method=raft_small with weights
+encoder:
+  pretrained: true        # ImageNet weights (from the local torch cache)
+optimizer:
+  lr: 1.0e-4
+trainer:
+  max_epochs: 30
+channels_last: true

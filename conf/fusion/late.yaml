@@ -1,0 +1,14 @@
+# Late fusion: one full encoder + heads estimator per branch; their poses are combined by a
+# learned, input-dependent weighting (each branch predicts a confidence), or `combine: mean`.
+# Each branch's own loss is added with weight `aux_loss_weight` (top-level key).
+_target_: egofusion.models.fusion.LateFusion
+modalities: ${data.modalities}
+grouping: paper
+encoder: ${encoder}
+branch_encoders: null
+combine: learned
+head:
+  _target_: egofusion.models.heads.PerDofHeads
+  _partial_: true
+  hidden: [2048, 512]
+  dropout: 0.3
