@@ -1,0 +1,79 @@
+"""LiDAR depth as an image: project a velodyne scan into the left colour camera (image_2).
+
+The depth modality of the dissertation (§3.2, Fig. 3.3c) is the scan projected onto the image
+plane with KITTI's calibration. Numpy only; it sits between the reader (kitti.py) and the cache.
+
+Pixel convention: pixel ``(row i, col j)`` has its centre at image coordinates ``(u=j, v=i)``
+and covers ``[j - 0.5, j + 0.5) x [i - 0.5, i + 0.5)``, so a projection ``(u, v)`` lands in
+``(floor(v + 0.5), floor(u + 0.5))``. The value stored is ``w``, the third row of
+``P2 @ T_cam0_velo @ X``: the depth along camera 2's optical axis (rectified frames share the
+z axis, so it equals z in cam0 plus P2's tiny t_z).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["project_lidar", "project_points"]
+
+
+def project_points(
+    points_velo: np.ndarray, P2: np.ndarray, T_cam0_velo: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Project ``(M, 3|4)`` velodyne points; returns ``u (M,)``, ``v (M,)``, depth ``w (M,)``.
+
+    Points with ``w <= 0`` get ``u = v = nan``; nothing is clipped to the image here.
+    """
+    pts = np.asarray(points_velo)
+    if pts.ndim != 2 or pts.shape[1] not in (3, 4):
+        raise ValueError(f"points_velo must be (M, 3) or (M, 4), got {pts.shape}")
+    P2 = np.asarray(P2, dtype=np.float64)
+    T_cam0_velo = np.asarray(T_cam0_velo, dtype=np.float64)
+    if P2.shape != (3, 4) or T_cam0_velo.shape != (4, 4):
+        raise ValueError(
+            f"P2 must be (3, 4) and T_cam0_velo (4, 4), got {P2.shape}, {T_cam0_velo.shape}"
+        )
+    M = P2 @ T_cam0_velo  # (3, 4): velodyne -> image_2 homogeneous pixels
+    xyz = pts[:, :3].astype(np.float64)
+    uvw = xyz @ M[:, :3].T + M[:, 3]  # (M, 3)
+    w = uvw[:, 2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        safe = np.where(w > 0, w, np.nan)
+        u = uvw[:, 0] / safe
+        v = uvw[:, 1] / safe
+    return u, v, w
+
+
+def project_lidar(
+    points_velo: np.ndarray,
+    P2: np.ndarray,
+    T_cam0_velo: np.ndarray,
+    image_size: tuple[int, int],
+    min_depth: float = 0.1,
+) -> np.ndarray:
+    """Sparse depth image ``(H, W)`` float32 from a scan ``(M, 3|4)`` in the velodyne frame.
+
+    ``image_size`` is ``(W, H)``. Points with depth ``w <= min_depth`` (behind or at the camera)
+    and points outside the image are dropped; where several points hit one pixel the nearest
+    wins (z-buffer); pixels without a return are 0.
+    """
+    W, H = (int(s) for s in image_size)
+    u, v, w = project_points(points_velo, P2, T_cam0_velo)
+    keep = np.isfinite(w) & (w > min_depth)
+    u, v, w = u[keep], v[keep], w[keep]
+    col = np.floor(u + 0.5)
+    row = np.floor(v + 0.5)
+    inside = (col >= 0) & (col < W) & (row >= 0) & (row < H)
+    col, row, w = col[inside].astype(np.int64), row[inside].astype(np.int64), w[inside]
+    depth = np.zeros(H * W, dtype=np.float32)
+    if w.size:
+        flat = row * W + col
+        # Sort by pixel, then by depth: the first entry of each pixel run is the nearest point.
+        # Deterministic, unlike relying on the order of duplicate fancy-index assignments.
+        order = np.lexsort((w, flat))
+        flat, w = flat[order], w[order]
+        first = np.empty(flat.size, dtype=bool)
+        first[0] = True
+        first[1:] = flat[1:] != flat[:-1]
+        depth[flat[first]] = w[first]
+    return depth.reshape(H, W)

@@ -1,0 +1,143 @@
+"""The test-stage runner: relative predictions -> trajectories, metrics, figures and tables.
+
+Used by ``train.py`` after fitting and by ``eval.py`` on a saved checkpoint. Everything it
+writes lands in the run folder:
+
+- ``predictions/NN.txt``: the integrated SE(2) trajectory in KITTI format (planar poses in SE(3));
+- ``metrics.json``: ``{method: {"NN": {t_rel, r_rel, ate, rpe_trans, rpe_rot}, "mean": {...}}}``
+  in 3-DoF form;
+- ``plots/``: trajectories (Fig. 4.4), RPE over time (Fig. 4.5), box plots (Fig. 4.6);
+- ``comparison.md`` / ``comparison.csv``: the Table 4.2 analogue.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import os
+import tempfile
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from egofusion.geometry import integrate_targets, poses_to_kitti_rows
+from egofusion.metrics.odometry import evaluate_trajectory, summarise
+
+log = logging.getLogger(__name__)
+
+__all__ = ["write_json_atomic", "write_trajectory", "evaluate_methods", "write_evaluation"]
+
+
+def write_json_atomic(obj: Any, path: Path) -> None:
+    """Write JSON through a temporary file and a rename, so a kill never leaves half a file."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+
+    def clean(x: Any) -> Any:
+        if isinstance(x, dict):
+            return {str(k): clean(v) for k, v in x.items()}
+        if isinstance(x, list | tuple):
+            return [clean(v) for v in x]
+        if isinstance(x, np.generic):
+            x = x.item()
+        if isinstance(x, float) and not math.isfinite(x):
+            return None
+        return x
+
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    with os.fdopen(fd, "w") as f:
+        json.dump(clean(obj), f, indent=2, sort_keys=False)
+    os.replace(tmp, path)
+
+
+def write_trajectory(T_w_cam: np.ndarray, path: Path) -> None:
+    """Write ``(N, 4, 4)`` poses as a KITTI poses file (12 numbers a line), atomically."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    with os.fdopen(fd, "w") as f:
+        np.savetxt(f, poses_to_kitti_rows(T_w_cam), fmt="%.12e")
+    os.replace(tmp, path)
+
+
+def evaluate_methods(
+    gt: Mapping[str, np.ndarray], trajectories: Mapping[str, Mapping[str, np.ndarray]]
+) -> dict[str, dict[str, dict[str, float]]]:
+    """3-DoF metrics of every method on every sequence, plus the per-method mean.
+
+    Args:
+        gt: ground-truth poses per sequence, ``(N, 4, 4)``.
+        trajectories: ``{method: {sequence: (N, 4, 4)}}``; a method may lack sequences.
+    """
+    out: dict[str, dict[str, dict[str, float]]] = {}
+    for method, per_seq in trajectories.items():
+        results = {
+            seq: evaluate_trajectory(gt[seq], traj, dof=3) for seq, traj in sorted(per_seq.items())
+        }
+        out[method] = summarise(results)
+    return out
+
+
+def write_evaluation(
+    run_dir: Path,
+    gt: Mapping[str, np.ndarray],
+    relative_predictions: Mapping[str, np.ndarray],
+    baselines: Mapping[str, Mapping[str, np.ndarray]],
+    model_name: str = "fusion",
+    writer: Any | None = None,
+    step: int = 0,
+    prefix: str = "",
+) -> dict[str, dict[str, dict[str, float]]]:
+    """Integrate, evaluate and write everything for one test pass; returns the metrics dict.
+
+    Args:
+        run_dir: the run folder.
+        gt: ground-truth ``(N, 4, 4)`` poses per test sequence.
+        relative_predictions: the model's ``(N-1, 3)`` relative 3-DoF poses per sequence.
+        baselines: ``{name: {sequence: (N, 4, 4)}}`` trajectories of other methods.
+        model_name: the key of the model in metrics.json.
+        writer: an optional TensorBoard ``SummaryWriter`` for the figures.
+        prefix: file-name prefix (robustness passes use e.g. ``"blur-1.5/"``).
+    """
+    from egofusion.evaluation import plots, tables  # matplotlib stays out of the import path
+
+    run_dir = Path(run_dir)
+    trajectories: dict[str, dict[str, np.ndarray]] = {model_name: {}}
+    for seq, rel in relative_predictions.items():
+        traj = integrate_targets(rel)
+        if len(traj) != len(gt[seq]):
+            raise ValueError(
+                f"sequence {seq}: {len(rel)} predictions integrate to {len(traj)} poses, "
+                f"but the ground truth has {len(gt[seq])}"
+            )
+        trajectories[model_name][seq] = traj
+        write_trajectory(traj, run_dir / prefix / "predictions" / f"{seq}.txt")
+    for name, per_seq in baselines.items():
+        trajectories[name] = {s: t for s, t in per_seq.items() if s in relative_predictions}
+
+    metrics = evaluate_methods(gt, trajectories)
+    write_json_atomic(metrics, run_dir / prefix / "metrics.json")
+    tables.write_comparison_table(metrics, run_dir / prefix, stem="comparison")
+
+    plot_dir = run_dir / prefix / "plots"
+    plot_dir.mkdir(parents=True, exist_ok=True)
+    figures = {}
+    for seq in relative_predictions:
+        preds = {m: t[seq] for m, t in trajectories.items() if seq in t}
+        figures[f"trajectory_{seq}"] = plots.plot_trajectories(
+            gt[seq], preds, plot_dir / f"trajectory_{seq}.png", title=f"Sequence {seq}"
+        )
+        figures[f"rpe_{seq}"] = plots.plot_rpe_over_time(
+            gt[seq], preds, plot_dir / f"rpe_{seq}.png"
+        )
+    figures["boxplots"] = plots.plot_metric_boxplots(metrics, plot_dir / "boxplots.png")
+    import matplotlib.pyplot as plt
+
+    for tag, fig in figures.items():
+        if writer is not None:
+            writer.add_figure(f"{prefix}plots/{tag}", fig, global_step=step, close=False)
+        plt.close(fig)
+    return metrics

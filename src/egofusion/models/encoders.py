@@ -1,0 +1,318 @@
+"""Image encoders: a name -> builder registry of CNN backbones that pool to one feature vector.
+
+Every fusion stage (``fusion.py``) gets its encoders from here through a factory
+``encoder(in_channels=C)``, so a backbone is swapped by name alone (``encoder.name=resnet50``).
+The registry follows timm's pattern: builders are registered by a decorator, every builder takes
+the input channel count, and pretrained RGB weights are adapted to other channel counts
+(``adapt_input_conv``), so one ImageNet ResNet serves RGB (3), flow (2), depth (1), flow+depth (3)
+and the early-fusion stack (6).
+
+Contract of an :class:`Encoder`: ``forward((B, C, H, W)) -> (B, out_features)``, globally average
+pooled, so any image size works; ``out_features`` is the width the head must accept.
+
+Nothing here downloads unless asked: pretrained weights are read from the local torch hub cache
+(``torch.hub.get_dir()/checkpoints/<file>``); if absent, :class:`PretrainedWeightsMissing` says
+where to put them, unless ``allow_download=True``.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import torch
+import torchvision
+from torch import Tensor, nn
+
+__all__ = [
+    "Encoder",
+    "ConvEncoder",
+    "ResNetEncoder",
+    "PretrainedWeightsMissing",
+    "register_encoder",
+    "build_encoder",
+    "available_encoders",
+    "adapt_input_conv",
+    "pretrained_weights_path",
+]
+
+
+class PretrainedWeightsMissing(FileNotFoundError):
+    """Pretrained weights were requested but are not in the local torch hub cache."""
+
+
+class Encoder(nn.Module):
+    """Base class: a CNN mapping ``(B, in_channels, H, W)`` to ``(B, out_features)``.
+
+    Subclasses set ``in_channels`` and ``out_features`` and implement ``_features``;
+    ``forward`` checks the input so a wrong channel count fails here, not deep inside a conv.
+    """
+
+    in_channels: int
+    out_features: int
+
+    def __init__(self, in_channels: int, out_features: int) -> None:
+        super().__init__()
+        self.in_channels = int(in_channels)
+        self.out_features = int(out_features)
+
+    def _features(self, x: Tensor) -> Tensor:  # (B, C, H, W) -> (B, out_features)
+        raise NotImplementedError
+
+    def forward(self, x: Tensor) -> Tensor:
+        if x.ndim != 4 or x.shape[1] != self.in_channels:
+            raise ValueError(
+                f"{type(self).__name__} expects (B, {self.in_channels}, H, W), got {tuple(x.shape)}"
+            )
+        return self._features(x)
+
+
+# --------------------------------------------------------------------------------------------
+# Registry
+# --------------------------------------------------------------------------------------------
+# builder(in_channels: int, pretrained: bool, allow_download: bool) -> Encoder
+EncoderBuilder = Callable[..., Encoder]
+_REGISTRY: dict[str, EncoderBuilder] = {}
+
+
+def register_encoder(name: str) -> Callable[[EncoderBuilder], EncoderBuilder]:
+    """Decorator registering ``builder(in_channels, pretrained, allow_download) -> Encoder``."""
+
+    def decorator(builder: EncoderBuilder) -> EncoderBuilder:
+        if name in _REGISTRY:
+            raise ValueError(f"encoder {name!r} is already registered")
+        _REGISTRY[name] = builder
+        return builder
+
+    return decorator
+
+
+def available_encoders() -> list[str]:
+    """Sorted names of the registered encoders."""
+    return sorted(_REGISTRY)
+
+
+def build_encoder(
+    name: str, in_channels: int, pretrained: bool = False, allow_download: bool = False
+) -> Encoder:
+    """Build the registered encoder ``name`` for ``in_channels`` input channels.
+
+    Used by Hydra as a partial: ``encoder(in_channels=C)`` with ``name``/``pretrained`` bound.
+    """
+    if name not in _REGISTRY:
+        raise KeyError(f"unknown encoder {name!r}; available: {available_encoders()}")
+    if int(in_channels) < 1:
+        raise ValueError(f"in_channels must be >= 1, got {in_channels}")
+    encoder = _REGISTRY[name](
+        in_channels=int(in_channels),
+        pretrained=bool(pretrained),
+        allow_download=bool(allow_download),
+    )
+    if not isinstance(getattr(encoder, "out_features", None), int):
+        raise TypeError(f"encoder builder {name!r} returned a module without int out_features")
+    return encoder
+
+
+# --------------------------------------------------------------------------------------------
+# Input-channel adaptation of pretrained RGB kernels
+# --------------------------------------------------------------------------------------------
+def adapt_input_conv(in_channels: int, weight: Tensor) -> Tensor:
+    """Adapt an RGB conv kernel ``(O, 3, kh, kw)`` to ``(O, in_channels, kh, kw)``.
+
+    - 1 channel: sum over RGB (a grey image then gives the same response as its RGB copy).
+    - 3 channels: unchanged (a copy).
+    - otherwise (2, 4, 6, ...): the RGB kernel repeated ``ceil(C / 3)`` times along the input
+      axis, sliced to C and scaled by ``3 / C`` so the output keeps its magnitude for inputs of
+      similar statistics (the same rule as timm's ``adapt_input_conv``).
+    """
+    if weight.ndim != 4 or weight.shape[1] != 3:
+        raise ValueError(f"expected an RGB kernel (O, 3, kh, kw), got {tuple(weight.shape)}")
+    in_channels = int(in_channels)
+    if in_channels < 1:
+        raise ValueError(f"in_channels must be >= 1, got {in_channels}")
+    w = weight.detach().float()
+    if in_channels == 1:
+        out = w.sum(dim=1, keepdim=True)
+    elif in_channels == 3:
+        out = w.clone()
+    else:
+        repeats = math.ceil(in_channels / 3)
+        out = w.repeat(1, repeats, 1, 1)[:, :in_channels] * (3.0 / in_channels)
+    return out.to(weight.dtype)
+
+
+# --------------------------------------------------------------------------------------------
+# Small CNNs (no pretrained weights)
+# --------------------------------------------------------------------------------------------
+def _conv_bn_relu(c_in: int, c_out: int, kernel: int, stride: int) -> nn.Sequential:
+    return nn.Sequential(
+        nn.Conv2d(c_in, c_out, kernel, stride=stride, padding=kernel // 2, bias=False),
+        nn.BatchNorm2d(c_out),
+        nn.ReLU(inplace=True),
+    )
+
+
+class ConvEncoder(Encoder):
+    """Plain stack of conv-BN-ReLU blocks, then global average pooling.
+
+    Args:
+        in_channels: input channels C.
+        channels: output channels of each block; the last is ``out_features``.
+        kernels: kernel size of each block (same length as ``channels``).
+        strides: stride of each block (same length as ``channels``).
+    """
+
+    def __init__(
+        self,
+        in_channels: int,
+        channels: tuple[int, ...],
+        kernels: tuple[int, ...],
+        strides: tuple[int, ...],
+    ) -> None:
+        if not (len(channels) == len(kernels) == len(strides) >= 1):
+            raise ValueError("channels, kernels and strides need the same non-zero length")
+        super().__init__(in_channels, channels[-1])
+        blocks = []
+        c_in = in_channels
+        for c_out, k, s in zip(channels, kernels, strides, strict=True):
+            blocks.append(_conv_bn_relu(c_in, c_out, k, s))
+            c_in = c_out
+        self.blocks = nn.Sequential(*blocks)
+        self.pool = nn.AdaptiveAvgPool2d(1)
+        for m in self.modules():
+            if isinstance(m, nn.Conv2d):
+                nn.init.kaiming_normal_(m.weight, mode="fan_out", nonlinearity="relu")
+
+    def _features(self, x: Tensor) -> Tensor:
+        return self.pool(self.blocks(x)).flatten(1)  # (B, out_features)
+
+
+def _no_pretrained(name: str, pretrained: bool) -> None:
+    if pretrained:
+        raise ValueError(
+            f"encoder {name!r} has no pretrained weights; set encoder.pretrained=false "
+            f"or pick a ResNet ({[n for n in available_encoders() if n.startswith('resnet')]})"
+        )
+
+
+@register_encoder("small_cnn")
+def small_cnn(in_channels: int, pretrained: bool = False, allow_download: bool = False) -> Encoder:
+    """Five stride-2 conv-BN-ReLU blocks 32-64-128-128-256 -> 256 features (fast CPU studies)."""
+    _no_pretrained("small_cnn", pretrained)
+    return ConvEncoder(
+        in_channels, channels=(32, 64, 128, 128, 256), kernels=(5, 3, 3, 3, 3), strides=(2,) * 5
+    )
+
+
+@register_encoder("test_tiny")
+def test_tiny(in_channels: int, pretrained: bool = False, allow_download: bool = False) -> Encoder:
+    """Two stride-2 convs 8-16 -> 16 features; for unit tests only."""
+    _no_pretrained("test_tiny", pretrained)
+    return ConvEncoder(in_channels, channels=(8, 16), kernels=(3, 3), strides=(2, 2))
+
+
+# --------------------------------------------------------------------------------------------
+# torchvision ResNets
+# --------------------------------------------------------------------------------------------
+class ResNetEncoder(Encoder):
+    """A torchvision ResNet with ``fc`` removed: ``(B, C, H, W) -> (B, 512 | 2048)``.
+
+    ``backbone.conv1`` is replaced when ``in_channels != 3`` (adapted from the RGB kernel when
+    the backbone was pretrained, freshly initialised otherwise).
+    """
+
+    def __init__(self, backbone: torchvision.models.ResNet, in_channels: int, adapt: bool) -> None:
+        out_features = backbone.fc.in_features
+        super().__init__(in_channels, out_features)
+        backbone.fc = nn.Identity()
+        if in_channels != backbone.conv1.in_channels:
+            old = backbone.conv1
+            new = nn.Conv2d(
+                in_channels,
+                old.out_channels,
+                kernel_size=old.kernel_size,
+                stride=old.stride,
+                padding=old.padding,
+                bias=old.bias is not None,
+            )
+            if adapt:
+                with torch.no_grad():
+                    new.weight.copy_(adapt_input_conv(in_channels, old.weight))
+            else:  # same init as torchvision's ResNet
+                nn.init.kaiming_normal_(new.weight, mode="fan_out", nonlinearity="relu")
+            backbone.conv1 = new
+        self.backbone = backbone
+
+    def _features(self, x: Tensor) -> Tensor:
+        return self.backbone(x)  # avgpool + flatten inside; fc is Identity -> (B, out_features)
+
+
+def pretrained_weights_path(weights: torchvision.models.WeightsEnum) -> Path:
+    """Where torch hub caches ``weights``: ``torch.hub.get_dir()/checkpoints/<basename of url>``."""
+    return Path(torch.hub.get_dir()) / "checkpoints" / os.path.basename(weights.url)
+
+
+def _build_resnet(
+    arch: str,
+    weights: torchvision.models.WeightsEnum,
+    in_channels: int,
+    pretrained: bool,
+    allow_download: bool,
+) -> ResNetEncoder:
+    constructor: Callable[..., torchvision.models.ResNet] = getattr(torchvision.models, arch)
+    if not pretrained:
+        return ResNetEncoder(constructor(weights=None), in_channels, adapt=False)
+    path = pretrained_weights_path(weights)
+    if path.is_file():
+        backbone = constructor(weights=None)
+        state: dict[str, Any] = torch.load(path, map_location="cpu", weights_only=True)
+        backbone.load_state_dict(state)
+    elif allow_download:
+        backbone = constructor(weights=weights)  # downloads into the hub cache
+    else:
+        raise PretrainedWeightsMissing(
+            f"pretrained {arch} weights ({weights}) not found at {path} and downloads are off. "
+            f"Either run once with network access: "
+            f"python -c \"import torchvision; torchvision.models.{arch}(weights='{weights.name}')\" "
+            f"(or copy {path.name} into {path.parent}; TORCH_HOME moves the cache), "
+            f"or set encoder.pretrained=false, or set encoder.allow_download=true."
+        )
+    return ResNetEncoder(backbone, in_channels, adapt=True)
+
+
+_RESNETS = {
+    "resnet18": torchvision.models.ResNet18_Weights.IMAGENET1K_V1,
+    "resnet34": torchvision.models.ResNet34_Weights.IMAGENET1K_V1,
+    "resnet50": torchvision.models.ResNet50_Weights.IMAGENET1K_V1,
+}
+
+
+def _register_resnet(arch: str, weights: torchvision.models.WeightsEnum) -> None:
+    def builder(
+        in_channels: int, pretrained: bool = False, allow_download: bool = False
+    ) -> Encoder:
+        return _build_resnet(arch, weights, in_channels, pretrained, allow_download)
+
+    builder.__name__ = arch
+    builder.__doc__ = f"torchvision {arch}, fc removed; pretrained = {weights}."
+    register_encoder(arch)(builder)
+
+
+for _arch, _weights in _RESNETS.items():
+    _register_resnet(_arch, _weights)
+
+
+@register_encoder("resnet18_tiny")
+def resnet18_tiny(
+    in_channels: int, pretrained: bool = False, allow_download: bool = False
+) -> Encoder:
+    """ResNet with one BasicBlock per stage (the resnet18 code path, half the depth) -> 512.
+
+    For tests of the ResNet path (conv1 replacement, 512 features); no pretrained weights.
+    """
+    _no_pretrained("resnet18_tiny", pretrained)
+    backbone = torchvision.models.ResNet(torchvision.models.resnet.BasicBlock, [1, 1, 1, 1])
+    return ResNetEncoder(backbone, in_channels, adapt=False)

@@ -1,0 +1,299 @@
+"""Fusion stages: where RGB, optical flow and LiDAR depth are merged (§2.3, Fig. 2.13).
+
+- :class:`EarlyFusion`: raw inputs concatenated on channels -> one encoder -> head.
+- :class:`IntermediateFusion` (the dissertation's model, §3.3): one encoder per branch,
+  features concatenated -> head.
+- :class:`LateFusion`: one full estimator (encoder + head) per branch; the branch poses are
+  combined by input-dependent softmax confidences (or a plain mean).
+
+Parts are injected (torchvision style): ``encoder`` is a factory called as
+``encoder(in_channels=C)`` returning an :class:`~egofusion.models.encoders.Encoder`, and ``head``
+a factory called as ``head(in_features=F)`` returning a module ``(B, F) -> (B, 3)``. Hydra builds
+both with ``_partial_: true``.
+
+Input: the data module's batch dict, ``"rgb" (B, 3, H, W)``, ``"flow" (B, 2, H, W)``,
+``"depth" (B, 1, H, W)``; only the requested modalities need be present. Output:
+:class:`PoseOutput` with ``pose (B, 3)`` = (dx, dz, dyaw).
+
+Branches: ``grouping="paper"`` forms RGB | flow+depth (the dissertation's two ResNet18s),
+``"per_modality"`` RGB | flow | depth; only present modalities form branches, so ``[flow, depth]``
+is a single 3-channel ``flow_depth`` branch under the paper grouping.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+from typing import NamedTuple
+
+import torch
+from torch import Tensor, nn
+
+from egofusion.models.encoders import Encoder
+
+__all__ = [
+    "MODALITIES",
+    "MODALITY_CHANNELS",
+    "GROUPINGS",
+    "PoseOutput",
+    "normalize_modalities",
+    "group_branches",
+    "gather_modalities",
+    "EarlyFusion",
+    "IntermediateFusion",
+    "LateFusion",
+]
+
+MODALITIES: tuple[str, ...] = ("rgb", "flow", "depth")
+MODALITY_CHANNELS: dict[str, int] = {"rgb": 3, "flow": 2, "depth": 1}
+GROUPINGS: dict[str, tuple[tuple[str, ...], ...]] = {
+    "paper": (("rgb",), ("flow", "depth")),
+    "per_modality": (("rgb",), ("flow",), ("depth",)),
+}
+
+EncoderFactory = Callable[..., Encoder]  # encoder(in_channels=C) -> Encoder
+HeadFactory = Callable[..., nn.Module]  # head(in_features=F) -> module (B, F) -> (B, 3)
+
+
+class PoseOutput(NamedTuple):
+    """What every pose model returns.
+
+    pose: ``(B, 3)`` (``(B, T, 3)`` for DeepVO), (dx, dz, dyaw).
+    branch_poses: late fusion only, branch name -> ``(B, 3)``, for the auxiliary loss.
+    branch_weights: late fusion only, ``(B, K, 3)`` per-DoF weights of the K branches (in the
+        order of the model's ``branches``), summing to 1 over K.
+    """
+
+    pose: Tensor
+    branch_poses: dict[str, Tensor] | None = None
+    branch_weights: Tensor | None = None
+
+
+def normalize_modalities(modalities: Sequence[str]) -> tuple[str, ...]:
+    """Validate a non-empty subset of ``MODALITIES``; return it in canonical order (rgb, flow, depth)."""
+    if isinstance(modalities, str):
+        modalities = [modalities]
+    mods = [str(m) for m in modalities]
+    unknown = sorted(set(mods) - set(MODALITIES))
+    if unknown:
+        raise ValueError(f"unknown modalities {unknown}; choose from {list(MODALITIES)}")
+    if not mods:
+        raise ValueError(f"modalities must be a non-empty subset of {list(MODALITIES)}")
+    if len(set(mods)) != len(mods):
+        raise ValueError(f"duplicate modalities in {mods}")
+    return tuple(m for m in MODALITIES if m in mods)
+
+
+def group_branches(
+    modalities: Sequence[str], grouping: str = "paper"
+) -> dict[str, tuple[str, ...]]:
+    """Branch name -> modalities of that branch, from the present modalities only.
+
+    >>> group_branches(["flow", "depth", "rgb"])
+    {'rgb': ('rgb',), 'flow_depth': ('flow', 'depth')}
+    >>> group_branches(["depth"], "paper")
+    {'depth': ('depth',)}
+    """
+    if grouping not in GROUPINGS:
+        raise ValueError(f"unknown grouping {grouping!r}; choose from {list(GROUPINGS)}")
+    present = normalize_modalities(modalities)
+    branches: dict[str, tuple[str, ...]] = {}
+    for group in GROUPINGS[grouping]:
+        members = tuple(m for m in group if m in present)
+        if members:
+            branches["_".join(members)] = members
+    return branches
+
+
+def _channels(members: Sequence[str]) -> int:
+    return sum(MODALITY_CHANNELS[m] for m in members)
+
+
+def gather_modalities(
+    batch: Mapping[str, Tensor], members: Sequence[str], owner: str = "model"
+) -> Tensor:
+    """Concatenate ``batch[m]`` for ``m`` in ``members`` on channels: ``(B, sum C_m, H, W)``.
+
+    Raises KeyError naming a missing modality and the keys present, ValueError on a wrong shape.
+    """
+    tensors = []
+    for m in members:
+        if m not in batch:
+            raise KeyError(
+                f"{owner} needs modality {m!r} but the batch has keys {sorted(batch.keys())}; "
+                f"request it in the data module's modalities"
+            )
+        x = batch[m]
+        if x.ndim != 4 or x.shape[1] != MODALITY_CHANNELS[m]:
+            raise ValueError(
+                f"{owner}: batch[{m!r}] must be (B, {MODALITY_CHANNELS[m]}, H, W), "
+                f"got {tuple(x.shape)}"
+            )
+        tensors.append(x)
+    ref = tensors[0]
+    for m, x in zip(members, tensors, strict=True):
+        if x.shape[0] != ref.shape[0] or x.shape[2:] != ref.shape[2:]:
+            raise ValueError(
+                f"{owner}: modalities {list(members)} must share B, H, W to be concatenated; "
+                f"{members[0]!r} is {tuple(ref.shape)}, {m!r} is {tuple(x.shape)}"
+            )
+    return tensors[0] if len(tensors) == 1 else torch.cat(tensors, dim=1)
+
+
+def _check_pose(owner: str, pose: Tensor, batch_size: int) -> Tensor:
+    if pose.shape != (batch_size, 3):
+        raise ValueError(f"{owner}: head must return ({batch_size}, 3), got {tuple(pose.shape)}")
+    return pose
+
+
+def _branch_encoders(
+    branches: Mapping[str, tuple[str, ...]],
+    encoder: EncoderFactory,
+    overrides: Mapping[str, EncoderFactory] | None,
+) -> nn.ModuleDict:
+    overrides = dict(overrides or {})
+    unknown = sorted(set(overrides) - set(branches))
+    if unknown:
+        raise ValueError(
+            f"branch_encoders names {unknown} are not branches of this model; "
+            f"branches are {list(branches)}"
+        )
+    return nn.ModuleDict(
+        {
+            name: overrides.get(name, encoder)(in_channels=_channels(members))
+            for name, members in branches.items()
+        }
+    )
+
+
+class _FusionBase(nn.Module):
+    """Shared attributes: ``modalities`` (canonical order), ``branches`` (name -> channels),
+    ``branch_modalities`` (name -> modalities) and ``window = 1`` (single frame pairs)."""
+
+    window: int = 1
+
+    def __init__(self, branch_modalities: Mapping[str, tuple[str, ...]]) -> None:
+        super().__init__()
+        self.branch_modalities = dict(branch_modalities)
+        self.modalities = tuple(
+            m for m in MODALITIES if any(m in g for g in branch_modalities.values())
+        )
+        self.branches = {name: _channels(g) for name, g in self.branch_modalities.items()}
+
+
+class IntermediateFusion(_FusionBase):
+    """One encoder per branch, features concatenated -> head (the dissertation's model).
+
+    Args:
+        modalities: non-empty subset of rgb, flow, depth.
+        encoder: factory ``encoder(in_channels=C) -> Encoder`` used for every branch ...
+        branch_encoders: ... unless overridden here by branch name, e.g.
+            ``{"rgb": resnet18_factory, "flow_depth": small_cnn_factory}``.
+        head: factory ``head(in_features=F)``; F = sum of the branch encoders' ``out_features``
+            (1024 for two ResNet18s).
+        grouping: "paper" (rgb | flow+depth) or "per_modality" (rgb | flow | depth).
+    """
+
+    def __init__(
+        self,
+        modalities: Sequence[str],
+        encoder: EncoderFactory,
+        head: HeadFactory,
+        grouping: str = "paper",
+        branch_encoders: Mapping[str, EncoderFactory] | None = None,
+    ) -> None:
+        super().__init__(group_branches(modalities, grouping))
+        self.grouping = grouping
+        self.encoders = _branch_encoders(self.branch_modalities, encoder, branch_encoders)
+        self.in_features = sum(enc.out_features for enc in self.encoders.values())
+        self.head = head(in_features=self.in_features)
+
+    def forward(self, batch: Mapping[str, Tensor]) -> PoseOutput:
+        owner = type(self).__name__
+        features = [
+            enc(gather_modalities(batch, self.branch_modalities[name], owner))  # (B, F_k)
+            for name, enc in self.encoders.items()
+        ]
+        fused = torch.cat(features, dim=1)  # (B, F)
+        return PoseOutput(pose=_check_pose(owner, self.head(fused), fused.shape[0]))
+
+
+class EarlyFusion(_FusionBase):
+    """Raw inputs concatenated on channels (rgb 3 + flow 2 + depth 1) -> one encoder -> head.
+
+    Args:
+        modalities: non-empty subset of rgb, flow, depth; stacked in the order rgb, flow, depth.
+        encoder: factory ``encoder(in_channels=C)``, C = total channels (6 for all three).
+        head: factory ``head(in_features=encoder.out_features)``.
+    """
+
+    def __init__(
+        self, modalities: Sequence[str], encoder: EncoderFactory, head: HeadFactory
+    ) -> None:
+        mods = normalize_modalities(modalities)
+        super().__init__({"_".join(mods): mods})
+        self.encoder = encoder(in_channels=_channels(mods))
+        self.in_features = self.encoder.out_features
+        self.head = head(in_features=self.in_features)
+
+    def forward(self, batch: Mapping[str, Tensor]) -> PoseOutput:
+        owner = type(self).__name__
+        x = gather_modalities(batch, self.modalities, owner)  # (B, C, H, W)
+        return PoseOutput(pose=_check_pose(owner, self.head(self.encoder(x)), x.shape[0]))
+
+
+class LateFusion(_FusionBase):
+    """One estimator (encoder + head) per branch; branch poses combined per DoF.
+
+    Each branch k gives a pose ``p_k (B, 3)`` and, with ``combine="learned"``, confidence logits
+    ``c_k (B, 3)`` from a linear layer on its features. The fused pose is
+    ``sum_k softmax_k(c)_k * p_k`` per DoF, so the weighting depends on the input (e.g. flow can
+    take over from RGB in the dark). The confidence layers start at zero, i.e. at the plain mean.
+    ``combine="mean"`` averages the branch poses with fixed weights 1/K.
+
+    ``forward`` returns ``branch_poses`` (for the auxiliary loss, ``loss.late_fusion_loss``) and
+    ``branch_weights (B, K, 3)``.
+    """
+
+    def __init__(
+        self,
+        modalities: Sequence[str],
+        encoder: EncoderFactory,
+        head: HeadFactory,
+        grouping: str = "paper",
+        branch_encoders: Mapping[str, EncoderFactory] | None = None,
+        combine: str = "learned",
+    ) -> None:
+        super().__init__(group_branches(modalities, grouping))
+        if combine not in ("learned", "mean"):
+            raise ValueError(f"combine must be 'learned' or 'mean', got {combine!r}")
+        self.grouping = grouping
+        self.combine = combine
+        self.encoders = _branch_encoders(self.branch_modalities, encoder, branch_encoders)
+        self.heads = nn.ModuleDict(
+            {name: head(in_features=enc.out_features) for name, enc in self.encoders.items()}
+        )
+        self.confidences: nn.ModuleDict | None = None
+        if combine == "learned":
+            self.confidences = nn.ModuleDict()
+            for name, enc in self.encoders.items():
+                layer = nn.Linear(enc.out_features, 3)
+                nn.init.zeros_(layer.weight)
+                nn.init.zeros_(layer.bias)
+                self.confidences[name] = layer
+
+    def forward(self, batch: Mapping[str, Tensor]) -> PoseOutput:
+        owner = type(self).__name__
+        poses: dict[str, Tensor] = {}
+        logits = []
+        for name, enc in self.encoders.items():
+            feats = enc(gather_modalities(batch, self.branch_modalities[name], owner))  # (B, F_k)
+            poses[name] = _check_pose(f"{owner}[{name}]", self.heads[name](feats), feats.shape[0])
+            if self.confidences is not None:
+                logits.append(self.confidences[name](feats))  # (B, 3)
+        stacked = torch.stack(list(poses.values()), dim=1)  # (B, K, 3)
+        if self.confidences is not None:
+            weights = torch.softmax(torch.stack(logits, dim=1), dim=1)  # (B, K, 3)
+        else:
+            weights = torch.full_like(stacked, 1.0 / stacked.shape[1])
+        pose = (weights * stacked).sum(dim=1)  # (B, 3)
+        return PoseOutput(pose=pose, branch_poses=poses, branch_weights=weights)

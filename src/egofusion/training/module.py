@@ -1,0 +1,179 @@
+"""The LightningModule: wraps any egomotion network built from injected parts.
+
+Sits between the models (plain ``nn.Module``s returning a ``PoseOutput``) and the entry points.
+It owns the loss (eq. 3.1), the optimiser and the plateau scheduler (Table 4.1), the logging
+that TensorBoard shows, and the test-stage collection of per-sequence relative predictions,
+which the evaluation runner integrates into trajectories.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import defaultdict
+from collections.abc import Callable, Mapping
+from typing import Any
+
+import lightning.pytorch as pl
+import numpy as np
+import torch
+from torch import nn
+
+from egofusion.models.fusion import PoseOutput
+from egofusion.models.loss import PoseLoss
+
+__all__ = ["EgomotionModule", "NonFiniteLossError"]
+
+
+class NonFiniteLossError(FloatingPointError):
+    """Raised when the training loss becomes NaN or inf; train.py turns it into a clear stop."""
+
+
+class EgomotionModule(pl.LightningModule):
+    """Trains and evaluates an egomotion network on 3-DoF relative poses.
+
+    Args:
+        model: a fusion network; ``model(batch) -> PoseOutput`` with ``pose`` (B, 3) or, for
+            sequence models, (B, T, 3).
+        loss: the pose loss (eq. 3.1).
+        optimizer: a factory ``optimizer(params) -> torch.optim.Optimizer`` (Hydra partial).
+        scheduler: a factory ``scheduler(optimizer) -> ReduceLROnPlateau`` or None.
+        monitor: the metric the scheduler and the best checkpoint follow.
+        aux_loss_weight: weight of each branch's own loss when the model returns branch poses
+            (late fusion).
+        channels_last: convert 4-D image inputs to channels_last memory format.
+        config: the resolved run configuration, stored in every checkpoint.
+    """
+
+    def __init__(
+        self,
+        model: nn.Module,
+        loss: PoseLoss,
+        optimizer: Callable[..., torch.optim.Optimizer],
+        scheduler: Callable[..., Any] | None = None,
+        monitor: str = "val/loss",
+        aux_loss_weight: float = 0.0,
+        channels_last: bool = False,
+        config: Mapping[str, Any] | None = None,
+    ) -> None:
+        super().__init__()
+        self.model = model
+        self.loss = loss
+        self.optimizer_factory = optimizer
+        self.scheduler_factory = scheduler
+        self.monitor = monitor
+        self.aux_loss_weight = float(aux_loss_weight)
+        self.channels_last = channels_last
+        self.config = dict(config) if config is not None else {}
+        self._test_predictions: dict[str, dict[int, np.ndarray]] = defaultdict(dict)
+        self._epoch_losses: dict[str, list[float]] = defaultdict(list)
+        if channels_last:
+            self.model = self.model.to(memory_format=torch.channels_last)
+
+    # ------------------------------------------------------------------ forward and loss
+    def forward(self, batch: Mapping[str, torch.Tensor]) -> PoseOutput:
+        if self.channels_last:
+            batch = {
+                k: v.contiguous(memory_format=torch.channels_last)
+                if isinstance(v, torch.Tensor) and v.dim() == 4
+                else v
+                for k, v in batch.items()
+            }
+        return self.model(batch)
+
+    def _losses(self, out: PoseOutput, target: torch.Tensor) -> dict[str, torch.Tensor]:
+        parts = self.loss(out.pose, target)
+        if out.branch_poses and self.aux_loss_weight > 0:
+            aux = torch.stack([self.loss(p, target)["loss"] for p in out.branch_poses.values()])
+            parts["aux"] = aux.mean()
+            parts["loss"] = parts["loss"] + self.aux_loss_weight * parts["aux"]
+        return parts
+
+    def _shared_step(self, batch: Mapping[str, Any], stage: str) -> torch.Tensor:
+        out = self(batch)
+        parts = self._losses(out, batch["target"])
+        loss = parts["loss"]
+        if not torch.isfinite(loss):
+            raise NonFiniteLossError(
+                f"{stage} loss became {loss.item()} at epoch {self.current_epoch}, step "
+                f"{self.global_step}. Lower optimizer.lr, check the inputs for NaNs, or set "
+                "trainer.gradient_clip_val."
+            )
+        batch_size = batch["target"].shape[0]
+        on_step = stage == "train"
+        self.log(f"{stage}/loss", loss, on_step=on_step, on_epoch=True, prog_bar=True,
+                 batch_size=batch_size)
+        for name in ("trans", "rot", "x", "z", "yaw", "aux"):
+            if name in parts:
+                self.log(f"{stage}/loss_{name}", parts[name], on_step=False, on_epoch=True,
+                         batch_size=batch_size)
+        return loss
+
+    # ------------------------------------------------------------------ Lightning hooks
+    def training_step(self, batch: Mapping[str, Any], batch_idx: int) -> torch.Tensor:
+        return self._shared_step(batch, "train")
+
+    def validation_step(self, batch: Mapping[str, Any], batch_idx: int) -> torch.Tensor:
+        return self._shared_step(batch, "val")
+
+    def on_train_epoch_end(self) -> None:
+        metrics = self.trainer.callback_metrics
+        for stage in ("train", "val"):
+            key = "train/loss_epoch" if stage == "train" else "val/loss"
+            if key in metrics:
+                self._epoch_losses[stage].append(float(metrics[key]))
+        # Fig. 4.1: train and validation loss per epoch on shared axes (custom-scalar chart
+        # "loss/epoch" in TensorBoard's CUSTOM SCALARS tab, and the scalars below).
+        if "train/loss_epoch" in metrics:
+            self.log("loss_epoch/train", metrics["train/loss_epoch"], on_epoch=True)
+        if "val/loss" in metrics:
+            self.log("loss_epoch/val", metrics["val/loss"], on_epoch=True)
+        opt = self.optimizers(use_pl_optimizer=False)
+        self.log("lr", opt.param_groups[0]["lr"], on_epoch=True)
+
+    def on_test_epoch_start(self) -> None:
+        self._test_predictions = defaultdict(dict)
+
+    def test_step(self, batch: Mapping[str, Any], batch_idx: int) -> None:
+        out = self(batch)
+        pose = out.pose.detach().float().cpu().numpy()
+        frames = np.asarray(batch["frame"].cpu() if torch.is_tensor(batch["frame"]) else batch["frame"])
+        sequences = batch["sequence"]
+        if pose.ndim == 3:  # sequence model: (B, T, 3), "frame" is the window's first frame
+            for b in range(pose.shape[0]):
+                for k in range(pose.shape[1]):
+                    self._test_predictions[sequences[b]][int(frames[b]) + k] = pose[b, k]
+        else:
+            for b in range(pose.shape[0]):
+                self._test_predictions[sequences[b]][int(frames[b])] = pose[b]
+
+    def test_predictions(self) -> dict[str, np.ndarray]:
+        """Relative 3-DoF predictions per test sequence, ``(N-1, 3)`` in frame order."""
+        out = {}
+        for seq, by_frame in self._test_predictions.items():
+            frames = sorted(by_frame)
+            expected = list(range(len(frames)))
+            if frames != expected:
+                missing = sorted(set(range(max(frames) + 1)) - set(frames))[:5]
+                raise RuntimeError(f"test predictions for sequence {seq} skip frames {missing}")
+            out[seq] = np.stack([by_frame[f] for f in frames]).astype(np.float64)
+        return dict(sorted(out.items()))
+
+    # ------------------------------------------------------------------ optimisation
+    def configure_optimizers(self):
+        optimizer = self.optimizer_factory(params=self.parameters())
+        if self.scheduler_factory is None:
+            return optimizer
+        scheduler = self.scheduler_factory(optimizer=optimizer)
+        return {
+            "optimizer": optimizer,
+            "lr_scheduler": {"scheduler": scheduler, "monitor": self.monitor,
+                             "interval": "epoch", "frequency": 1},
+        }
+
+    def on_save_checkpoint(self, checkpoint: dict[str, Any]) -> None:
+        checkpoint["egofusion_config"] = self.config
+
+    @staticmethod
+    def worst_value(direction: str = "minimize") -> float:
+        """The value main() returns for a failed run: worse than any real one."""
+        return math.inf if direction == "minimize" else -math.inf

@@ -1,0 +1,107 @@
+"""Config tier: every option of every config group composes, and the models build from them."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+from hydra import compose, initialize_config_dir
+from hydra.core.global_hydra import GlobalHydra
+from hydra.core.hydra_config import HydraConfig
+from omegaconf import open_dict
+
+CONF = Path(__file__).resolve().parents[1] / "conf"
+GROUPS = ["data", "encoder", "fusion", "optimizer", "scheduler", "trainer", "logger", "experiment",
+          "hparams_search"]
+
+
+def options(group: str) -> list[str]:
+    return sorted(p.stem for p in (CONF / group).glob("*.yaml"))
+
+
+def compose_cfg(overrides: list[str], tmp_path: Path | None = None):
+    GlobalHydra.instance().clear()
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+        cfg = compose("config", overrides=overrides, return_hydra_config=True)
+    if tmp_path is not None:
+        with open_dict(cfg):
+            cfg.hydra.runtime.output_dir = str(tmp_path)
+        HydraConfig.instance().set_config(cfg)
+    return cfg
+
+
+def test_top_level_groups_and_fixed_keys():
+    cfg = compose_cfg([])
+    for group in GROUPS:
+        assert (CONF / group).is_dir(), group
+    for key in ("data.batch_size", "data.root", "data.modalities", "optimizer.lr",
+                "trainer.max_epochs", "seed", "optimized_metric"):
+        node, *rest = key.split(".")
+        value = cfg[node]
+        for part in rest:
+            assert part in value, key
+            value = value[part]
+    assert cfg.optimizer.lr == pytest.approx(1e-4)
+    assert cfg.data.source == "synthetic" and cfg.data.preset == "default"
+
+
+@pytest.mark.parametrize(
+    "group,option",
+    [(g, o) for g in GROUPS if g not in ("experiment", "hparams_search") for o in options(g)],
+)
+def test_every_option_composes(group, option, tmp_path):
+    overrides = [f"{group}={option}"]
+    if group == "data" and option == "kitti":
+        overrides.append(f"data.root={tmp_path}")
+    cfg = compose_cfg(overrides, tmp_path)
+    from omegaconf import OmegaConf
+
+    OmegaConf.to_container(cfg, resolve=True)  # every interpolation resolves
+
+
+@pytest.mark.parametrize("option", options("experiment"))
+def test_experiments_compose(option, tmp_path):
+    cfg = compose_cfg([f"experiment={option}"], tmp_path)
+    if option == "paper":
+        assert cfg.data.batch_size == 12
+        assert cfg.trainer.max_epochs == 30
+        assert cfg.encoder.pretrained is True
+        assert cfg.optimizer._target_ == "torch.optim.AdamW"
+        assert cfg.scheduler.patience == 5 and cfg.scheduler.factor == pytest.approx(0.1)
+
+
+@pytest.mark.parametrize("option", options("hparams_search"))
+def test_hparams_search_composes(option, tmp_path):
+    cfg = compose_cfg([f"hparams_search={option}"], tmp_path)
+    assert cfg.hydra.sweeper.params
+
+
+def test_optimizer_override_changes_only_the_optimizer():
+    base = compose_cfg([])
+    sgd = compose_cfg(["optimizer=sgd"])
+    assert sgd.optimizer._target_ == "torch.optim.SGD"
+    for key in ("data", "encoder", "fusion", "scheduler", "trainer", "loss"):
+        assert base[key] == sgd[key], key
+
+
+@pytest.mark.parametrize("fusion", ["early", "intermediate", "late"])
+def test_fusion_models_build_from_config(fusion, tmp_path):
+    import hydra
+    import torch
+
+    cfg = compose_cfg([f"fusion={fusion}", "encoder=test_tiny"], tmp_path)
+    net = hydra.utils.instantiate(cfg.fusion, _convert_="all")
+    batch = {"rgb": torch.randn(2, 3, 32, 64), "flow": torch.randn(2, 2, 32, 64),
+             "depth": torch.randn(2, 1, 32, 64)}
+    net.eval()
+    assert net(batch).pose.shape == (2, 3)
+
+
+def test_module_builds_with_optimizer_and_scheduler(tmp_path):
+    from egofusion.train import build_module
+
+    cfg = compose_cfg(["encoder=test_tiny", "optimizer=sgd"], tmp_path)
+    module = build_module(cfg)
+    conf = module.configure_optimizers()
+    assert isinstance(conf["optimizer"], __import__("torch").optim.SGD)
+    assert conf["lr_scheduler"]["monitor"] == "val/loss"

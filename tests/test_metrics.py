@@ -1,0 +1,330 @@
+"""Odometry metrics: analytic cases, the devkit segment rule, a brute-force devkit re-implementation
+and a cross-check of ATE / RPE against evo."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from egofusion.geometry import integrate_targets, se2_to_se3
+from egofusion.metrics import (
+    ate,
+    evaluate_trajectory,
+    rpe,
+    rpe_per_pair,
+    segment_errors,
+    summarise,
+    t_rel_r_rel,
+)
+from egofusion.metrics.odometry import last_frame_from_segment_length, trajectory_distances
+
+LENGTHS = (100, 200, 300, 400, 500, 600, 700, 800)
+
+
+# ------------------------------------------------------------------------------ helpers
+
+
+def straight_line(n: int, spacing: float = 1.0) -> np.ndarray:
+    z = np.arange(n) * spacing
+    return se2_to_se3(np.zeros(n), z, np.zeros(n))
+
+
+def random_trajectory_pair(n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """Smooth 6-DoF ground truth (about 1.25 m/frame) and a noisy, drifting estimate of it."""
+    rng = np.random.default_rng(seed)
+    k = np.arange(n - 1)
+    rotvec = np.stack(
+        [0.004 * np.sin(k / 37.0), 0.03 * np.sin(k / 53.0 + 1.0), 0.003 * np.cos(k / 29.0)], 1
+    )
+    trans = np.stack(
+        [0.02 * np.sin(k / 17.0), 0.01 * np.cos(k / 23.0), 1.25 + 0.25 * np.sin(k / 61.0)], 1
+    )
+
+    def chain(rv, tr):
+        steps = np.tile(np.eye(4), (n - 1, 1, 1))
+        steps[:, :3, :3] = Rotation.from_rotvec(rv).as_matrix()
+        steps[:, :3, 3] = tr
+        out = np.empty((n, 4, 4))
+        out[0] = np.eye(4)
+        for i in range(n - 1):
+            out[i + 1] = out[i] @ steps[i]
+        return out
+
+    gt = chain(rotvec, trans)
+    pred = chain(
+        rotvec + rng.normal(0.0, 0.01, rotvec.shape) + [0.0, 2e-3, 0.0],
+        trans * 1.03 + rng.normal(0.0, 0.05, trans.shape),
+    )
+    return gt, pred
+
+
+def devkit_brute_force(gt, pred, lengths=LENGTHS, step=10):
+    """Independent plain-loop re-implementation of the devkit's calcSequenceErrors."""
+    dist = [0.0]
+    for i in range(1, len(gt)):
+        d = gt[i, :3, 3] - gt[i - 1, :3, 3]
+        dist.append(dist[-1] + math.sqrt(float(d @ d)))
+    t_errs, r_errs = [], []
+    for first in range(0, len(gt), step):
+        for length in lengths:
+            last = -1
+            for i in range(first, len(dist)):
+                if dist[i] > dist[first] + length:
+                    last = i
+                    break
+            if last == -1:
+                continue
+            d_gt = np.linalg.inv(gt[first]) @ gt[last]
+            d_pred = np.linalg.inv(pred[first]) @ pred[last]
+            err = np.linalg.inv(d_pred) @ d_gt
+            tr = err[0, 0] + err[1, 1] + err[2, 2]
+            r = math.acos(max(min(0.5 * (tr - 1.0), 1.0), -1.0))
+            t = math.sqrt(err[0, 3] ** 2 + err[1, 3] ** 2 + err[2, 3] ** 2)
+            t_errs.append(t / length)
+            r_errs.append(r / length)
+    return 100.0 * sum(t_errs) / len(t_errs), math.degrees(sum(r_errs) / len(r_errs)) * 100.0
+
+
+def expected_overshoot(n: int, lengths=LENGTHS, step=10) -> list[float]:
+    """On a 1 m-spaced line a segment of L m ends at frame first + L + 1 (strictly beyond):
+    the factor (L + 1) / L of every segment that fits in n frames."""
+    return [(L + 1) / L for f in range(0, n, step) for L in lengths if f + L + 1 <= n - 1]
+
+
+# ------------------------------------------------------------------------------ t_rel / r_rel
+
+
+def test_scale_error_on_straight_line():
+    gt = straight_line(1001)  # 1000 m along z
+    pred = gt.copy()
+    pred[:, 2, 3] *= 1.1
+    t_rel, r_rel = t_rel_r_rel(gt, pred)
+    # The devkit ends a segment at the first frame strictly beyond start + L, so every segment is
+    # L + 1 m long and t_err = 0.1 (L + 1) / L; the pure 10 % holds per metre of gt travel.
+    expected = 10.0 * np.mean(expected_overshoot(1001))
+    assert t_rel == pytest.approx(expected, rel=1e-12)
+    assert 10.0 < t_rel < 10.05
+    assert r_rel == 0.0
+
+
+def test_scale_error_is_exact_per_travelled_metre():
+    gt = straight_line(1001)
+    pred = gt.copy()
+    pred[:, 2, 3] *= 1.1
+    for seg in segment_errors(gt, pred):
+        travelled = seg.length + 1.0
+        assert seg.t_err * seg.length / travelled == pytest.approx(0.1, rel=1e-12)
+
+
+def test_constant_yaw_drift_gives_analytic_r_rel():
+    n, drift = 1001, 1e-4  # rad of extra yaw per metre
+    gt = straight_line(n)
+    steps = np.tile([0.0, 1.0, drift], (n - 1, 1))
+    pred = integrate_targets(steps)
+    _, r_rel = t_rel_r_rel(gt, pred)
+    # The segment error rotation is the accumulated extra yaw: drift * (L + 1) over L m.
+    expected = math.degrees(drift) * 100.0 * np.mean(expected_overshoot(n))
+    assert r_rel == pytest.approx(expected, rel=1e-9)
+    assert r_rel == pytest.approx(math.degrees(drift) * 100.0, rel=5e-3)
+    # and the planar form sees the same drift
+    assert t_rel_r_rel(gt, pred, dof=3)[1] == pytest.approx(expected, rel=1e-9)
+
+
+def test_segment_end_rule_on_hand_built_path_lengths():
+    dist = np.array([0.0, 50.0, 100.0, 100.0, 150.0, 250.0])
+    # strictly greater: frame 2 (exactly 100) does not end a 100 m segment from frame 0
+    assert last_frame_from_segment_length(dist, 0, 100.0) == 4
+    assert last_frame_from_segment_length(dist, 1, 100.0) == 5
+    assert last_frame_from_segment_length(dist, 3, 100.0) == 5
+    assert last_frame_from_segment_length(dist, 4, 100.0) == -1
+    assert last_frame_from_segment_length(dist, 0, 250.0) == -1
+
+    gt = se2_to_se3(np.zeros(6), dist, np.zeros(6))
+    np.testing.assert_allclose(trajectory_distances(gt), dist)
+    pred = gt.copy()
+    pred[:, 2, 3] *= 1.1
+    segs = segment_errors(gt, pred, lengths=(100.0,), step=1)
+    assert [s.first_frame for s in segs] == [0, 1, 2, 3]
+    assert [s.length for s in segs] == [100.0] * 4
+    # t_err = 0.1 * (dist[last] - dist[first]) / 100 with last = 4, 5, 5, 5
+    np.testing.assert_allclose([s.t_err for s in segs], [0.15, 0.2, 0.15, 0.15], rtol=1e-12)
+    assert all(s.r_err == 0.0 for s in segs)
+
+
+def test_step_selects_first_frames():
+    gt = straight_line(301)
+    firsts = {s.first_frame for s in segment_errors(gt, gt, lengths=(100,), step=10)}
+    assert firsts == set(range(0, 200, 10))  # 190 + 101 = 291 <= 300, 200 + 101 > 300
+
+
+def test_vectorised_matches_brute_force_devkit_loop():
+    gt, pred = random_trajectory_pair(1201, seed=3)  # about 1.5 km
+    assert trajectory_distances(gt)[-1] > 1450.0
+    ours = t_rel_r_rel(gt, pred)
+    brute = devkit_brute_force(gt, pred)
+    assert ours[0] == pytest.approx(brute[0], rel=1e-9)
+    assert ours[1] == pytest.approx(brute[1], rel=1e-9)
+    assert ours[0] > 1.0 and ours[1] > 0.1  # a non-trivial case
+
+
+def test_short_trajectory_gives_nan_and_warns():
+    gt = straight_line(80)
+    with pytest.warns(RuntimeWarning, match="too short"):
+        t_rel, r_rel = t_rel_r_rel(gt, gt)
+    assert math.isnan(t_rel) and math.isnan(r_rel)
+    with pytest.warns(RuntimeWarning, match="too short"):
+        m = evaluate_trajectory(gt, gt)
+    assert math.isnan(m["t_rel"]) and m["ate"] == 0.0
+
+
+# ------------------------------------------------------------------------------ 3-DoF form
+
+
+def test_planar_form_ignores_height_and_pitch():
+    n = 400
+    rng = np.random.default_rng(0)
+    yaw = np.cumsum(np.full(n, 0.004))
+    gt = se2_to_se3(np.cumsum(np.sin(yaw)), np.cumsum(np.cos(yaw)), yaw)
+    pred_planar = se2_to_se3(
+        gt[:, 0, 3] * 1.05, gt[:, 2, 3] * 0.98, yaw + rng.normal(0, 0.01, n)
+    )
+    pred_3d = pred_planar.copy()
+    pitch = rng.normal(0.0, 0.05, n)
+    Rx = np.tile(np.eye(3), (n, 1, 1))
+    Rx[:, 1, 1] = Rx[:, 2, 2] = np.cos(pitch)
+    Rx[:, 1, 2], Rx[:, 2, 1] = -np.sin(pitch), np.sin(pitch)
+    pred_3d[:, :3, :3] = pred_planar[:, :3, :3] @ Rx
+    pred_3d[:, 1, 3] = rng.normal(0.0, 0.5, n)  # height noise
+
+    m3_planar = evaluate_trajectory(gt, pred_planar, dof=3)
+    m3_3d = evaluate_trajectory(gt, pred_3d, dof=3)
+    for k in m3_planar:
+        assert m3_3d[k] == pytest.approx(m3_planar[k], rel=1e-9, abs=1e-12)
+    m6_3d = evaluate_trajectory(gt, pred_3d, dof=6)
+    assert m6_3d["rpe_rot"] > m3_3d["rpe_rot"] + 1.0
+    assert m6_3d["ate"] > m3_3d["ate"]
+    # identical planar motion: every 3-DoF metric vanishes, the 6-DoF ones do not
+    m = evaluate_trajectory(gt, pred_3d @ np.eye(4), dof=3)
+    assert m["rpe_trans"] > 0  # pred_3d still carries the planar error
+    flat = gt.copy()
+    flat[:, 1, 3] = pred_3d[:, 1, 3]
+    flat[:, :3, :3] = gt[:, :3, :3] @ Rx
+    m0 = evaluate_trajectory(gt, flat, dof=3)
+    assert max(abs(v) for v in m0.values()) < 1e-9
+    assert evaluate_trajectory(gt, flat, dof=6)["rpe_rot"] > 1.0
+
+
+# ------------------------------------------------------------------------------ ATE / RPE vs evo
+
+
+def test_ate_and_rpe_agree_with_evo():
+    from evo.core import metrics as evo_metrics
+    from evo.core.metrics import PoseRelation, StatisticsType, Unit
+    from evo.core.trajectory import PosePath3D
+
+    gt, pred = random_trajectory_pair(400, seed=7)
+    rel = lambda T: np.linalg.inv(T[0]) @ T  # noqa: E731  (first pose at the origin)
+
+    def evo_ape(align: str) -> float:
+        ref = PosePath3D(poses_se3=list(rel(gt)))
+        est = PosePath3D(poses_se3=list(rel(pred)))
+        if align != "none":
+            est.align(ref, correct_scale=align == "sim3")
+        m = evo_metrics.APE(PoseRelation.translation_part)
+        m.process_data((ref, est))
+        return m.get_statistic(StatisticsType.rmse)
+
+    for align in ("none", "se3", "sim3"):
+        assert ate(gt, pred, align=align) == pytest.approx(evo_ape(align), rel=1e-9)
+
+    ref, est = PosePath3D(poses_se3=list(gt)), PosePath3D(poses_se3=list(pred))
+    out = {}
+    for rel_kind in (PoseRelation.translation_part, PoseRelation.rotation_angle_deg):
+        m = evo_metrics.RPE(rel_kind, delta=1, delta_unit=Unit.frames, all_pairs=False)
+        m.process_data((ref, est))
+        out[rel_kind] = (m.error, m.get_statistic(StatisticsType.mean))
+    trans, rot = rpe_per_pair(gt, pred)
+    np.testing.assert_allclose(trans, out[PoseRelation.translation_part][0], rtol=1e-9)
+    np.testing.assert_allclose(rot, out[PoseRelation.rotation_angle_deg][0], rtol=1e-9)
+    rpe_t, rpe_r = rpe(gt, pred)
+    assert rpe_t == pytest.approx(out[PoseRelation.translation_part][1], rel=1e-9)
+    assert rpe_r == pytest.approx(out[PoseRelation.rotation_angle_deg][1], rel=1e-9)
+
+
+def test_ate_alignment_undoes_rigid_and_scale_offsets():
+    gt, _ = random_trajectory_pair(200, seed=1)
+    rel = np.linalg.inv(gt[0]) @ gt
+    offset = np.eye(4)
+    offset[:3, :3] = Rotation.from_rotvec([0.1, -0.3, 0.2]).as_matrix()
+    offset[:3, 3] = [5.0, -2.0, 3.0]
+    scaled = rel.copy()
+    scaled[:, :3, 3] *= 0.7
+    moved = offset @ scaled  # a similarity of the trajectory, first pose no longer identity
+    moved[:, :3, :3] = moved[:, :3, :3] @ Rotation.from_rotvec([0, 0.2, 0]).as_matrix()
+    assert ate(gt, moved, align="sim3") < 1e-9
+    assert ate(gt, moved, align="se3") > 1.0
+    assert ate(gt, gt) == 0.0
+
+
+def test_rpe_of_identical_trajectories_is_zero():
+    gt, _ = random_trajectory_pair(50, seed=2)
+    trans, rot = rpe_per_pair(gt, gt)
+    assert trans.shape == rot.shape == (49,)
+    assert trans.max() < 1e-9 and rot.max() < 1e-6
+
+
+# ------------------------------------------------------------------------------ API and errors
+
+
+def test_evaluate_trajectory_returns_plain_floats():
+    gt, pred = random_trajectory_pair(300, seed=4)
+    m = evaluate_trajectory(gt, pred)
+    assert list(m) == ["t_rel", "r_rel", "ate", "rpe_trans", "rpe_rot"]
+    assert all(type(v) is float for v in m.values())
+    assert m["t_rel"] == pytest.approx(t_rel_r_rel(gt, pred)[0])
+    assert m["rpe_trans"] == pytest.approx(rpe(gt, pred)[0])
+    assert evaluate_trajectory(gt, pred, align="sim3")["ate"] < m["ate"]
+
+
+def test_mismatched_lengths_raise_with_both_lengths():
+    gt, pred = straight_line(100), straight_line(99)
+    with pytest.raises(ValueError, match="gt has 100 poses, pred has 99"):
+        evaluate_trajectory(gt, pred)
+    with pytest.raises(ValueError, match="100.*99"):
+        rpe(gt, pred)
+
+
+def test_non_finite_and_bad_shapes_raise():
+    gt = straight_line(50)
+    bad = gt.copy()
+    bad[7, 0, 3] = np.nan
+    with pytest.raises(ValueError, match="non-finite.*frame 7"):
+        evaluate_trajectory(gt, bad)
+    bad[7, 0, 3] = np.inf
+    with pytest.raises(ValueError, match="non-finite"):
+        ate(bad, gt)
+    with pytest.raises(ValueError, match=r"\(N, 4, 4\)"):
+        evaluate_trajectory(gt[:, :3, :], gt[:, :3, :])
+    with pytest.raises(ValueError, match="dof"):
+        evaluate_trajectory(gt, gt, dof=4)
+    with pytest.raises(ValueError, match="align"):
+        evaluate_trajectory(gt, gt, align="affine")
+
+
+def test_summarise_is_nan_aware():
+    per_seq = {
+        "09": {"t_rel": 10.0, "r_rel": math.nan, "ate": 2.0},
+        "10": {"t_rel": 20.0, "r_rel": math.nan, "ate": 4.0},
+        "04": {"t_rel": math.nan, "r_rel": math.nan, "ate": 6.0},
+    }
+    out = summarise(per_seq)
+    assert set(out) == {"09", "10", "04", "mean"}
+    assert out["mean"]["t_rel"] == pytest.approx(15.0)
+    assert out["mean"]["ate"] == pytest.approx(4.0)
+    assert math.isnan(out["mean"]["r_rel"])
+    assert "mean" not in per_seq  # input untouched
+    again = summarise(out)  # an existing mean is recomputed, not averaged in
+    assert again["mean"]["ate"] == pytest.approx(4.0)
