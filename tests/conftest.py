@@ -18,7 +18,9 @@ def tiny_world(tmp_path_factory) -> Path:
     """The tiny synthetic KITTI world (sequences 00, 01, 03, 09, 10), generated once per session."""
     from egofusion.data.synth import generate_world
 
-    return generate_world(tmp_path_factory.mktemp("tiny_world"), preset="tiny", seed=0, progress=False)
+    return generate_world(
+        tmp_path_factory.mktemp("tiny_world"), preset="tiny", seed=0, progress=False
+    )
 
 
 @pytest.fixture(scope="session")

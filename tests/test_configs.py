@@ -11,8 +11,17 @@ from hydra.core.hydra_config import HydraConfig
 from omegaconf import open_dict
 
 CONF = Path(__file__).resolve().parents[1] / "conf"
-GROUPS = ["data", "encoder", "fusion", "optimizer", "scheduler", "trainer", "logger", "experiment",
-          "hparams_search"]
+GROUPS = [
+    "data",
+    "encoder",
+    "fusion",
+    "optimizer",
+    "scheduler",
+    "trainer",
+    "logger",
+    "experiment",
+    "hparams_search",
+]
 
 
 def options(group: str) -> list[str]:
@@ -34,8 +43,15 @@ def test_top_level_groups_and_fixed_keys():
     cfg = compose_cfg([])
     for group in GROUPS:
         assert (CONF / group).is_dir(), group
-    for key in ("data.batch_size", "data.root", "data.modalities", "optimizer.lr",
-                "trainer.max_epochs", "seed", "optimized_metric"):
+    for key in (
+        "data.batch_size",
+        "data.root",
+        "data.modalities",
+        "optimizer.lr",
+        "trainer.max_epochs",
+        "seed",
+        "optimized_metric",
+    ):
         node, *rest = key.split(".")
         value = cfg[node]
         for part in rest:
@@ -91,8 +107,11 @@ def test_fusion_models_build_from_config(fusion, tmp_path):
 
     cfg = compose_cfg([f"fusion={fusion}", "encoder=test_tiny"], tmp_path)
     net = hydra.utils.instantiate(cfg.fusion, _convert_="all")
-    batch = {"rgb": torch.randn(2, 3, 32, 64), "flow": torch.randn(2, 2, 32, 64),
-             "depth": torch.randn(2, 1, 32, 64)}
+    batch = {
+        "rgb": torch.randn(2, 3, 32, 64),
+        "flow": torch.randn(2, 2, 32, 64),
+        "depth": torch.randn(2, 1, 32, 64),
+    }
     net.eval()
     assert net(batch).pose.shape == (2, 3)
 

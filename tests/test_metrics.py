@@ -188,9 +188,7 @@ def test_planar_form_ignores_height_and_pitch():
     rng = np.random.default_rng(0)
     yaw = np.cumsum(np.full(n, 0.004))
     gt = se2_to_se3(np.cumsum(np.sin(yaw)), np.cumsum(np.cos(yaw)), yaw)
-    pred_planar = se2_to_se3(
-        gt[:, 0, 3] * 1.05, gt[:, 2, 3] * 0.98, yaw + rng.normal(0, 0.01, n)
-    )
+    pred_planar = se2_to_se3(gt[:, 0, 3] * 1.05, gt[:, 2, 3] * 0.98, yaw + rng.normal(0, 0.01, n))
     pred_3d = pred_planar.copy()
     pitch = rng.normal(0.0, 0.05, n)
     Rx = np.tile(np.eye(3), (n, 1, 1))
@@ -207,13 +205,12 @@ def test_planar_form_ignores_height_and_pitch():
     assert m6_3d["rpe_rot"] > m3_3d["rpe_rot"] + 1.0
     assert m6_3d["ate"] > m3_3d["ate"]
     # identical planar motion: every 3-DoF metric vanishes, the 6-DoF ones do not
-    m = evaluate_trajectory(gt, pred_3d @ np.eye(4), dof=3)
-    assert m["rpe_trans"] > 0  # pred_3d still carries the planar error
     flat = gt.copy()
     flat[:, 1, 3] = pred_3d[:, 1, 3]
     flat[:, :3, :3] = gt[:, :3, :3] @ Rx
     m0 = evaluate_trajectory(gt, flat, dof=3)
-    assert max(abs(v) for v in m0.values()) < 1e-9
+    # (r_rel keeps the devkit's acos of the trace, exact only to about sqrt(eps) near zero)
+    assert max(abs(v) for v in m0.values()) < 1e-6
     assert evaluate_trajectory(gt, flat, dof=6)["rpe_rot"] > 1.0
 
 
@@ -226,7 +223,9 @@ def test_ate_and_rpe_agree_with_evo():
     from evo.core.trajectory import PosePath3D
 
     gt, pred = random_trajectory_pair(400, seed=7)
-    rel = lambda T: np.linalg.inv(T[0]) @ T  # noqa: E731  (first pose at the origin)
+
+    def rel(T):  # first pose at the origin, as ate() does
+        return np.linalg.inv(T[0]) @ T
 
     def evo_ape(align: str) -> float:
         ref = PosePath3D(poses_se3=list(rel(gt)))

@@ -285,7 +285,7 @@ STAGES = [
 @pytest.mark.parametrize("modalities", SUBSETS, ids="+".join)
 def test_every_stage_and_subset_outputs_pose(stage, grouping, modalities):
     model = _build(stage, modalities, grouping)
-    assert model.window == 1
+    assert model.window == 1 and model.pair_rgb is False
     assert model.modalities == tuple(m for m in ("rgb", "flow", "depth") if m in modalities)
     assert sum(model.branches.values()) == sum(CHANNELS[m] for m in modalities)
     out = model(make_batch(modalities))
@@ -399,6 +399,7 @@ def test_fusion_gradients_reach_every_encoder():
 def test_deepvo_window_output():
     model = DeepVO(window=2, lstm_hidden=16, width=0.0625)
     assert model.window == 2 and model.modalities == ("rgb",) and "rgb_next" in model.requires
+    assert model.pair_rgb and DeepVO(window=2, lstm_hidden=4, width=0.0625, pair_rgb=True).pair_rgb
     rgb = torch.randn(B, 2, 3, H, W)
     out = model({"rgb": rgb, "rgb_next": torch.randn_like(rgb)})
     assert isinstance(out, PoseOutput)

@@ -33,7 +33,11 @@ def run_train(overrides: list[str], cwd: Path) -> subprocess.CompletedProcess:
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     proc = subprocess.run(
         [sys.executable, str(REPO / "train.py"), *overrides],
-        cwd=cwd, env=env, capture_output=True, text=True, timeout=600,
+        cwd=cwd,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=600,
     )
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-6000:]
     return proc
@@ -72,7 +76,9 @@ def test_tiny_run_writes_every_output(tiny_run):
 def test_checkpoint_carries_the_resolved_config(tiny_run):
     import torch
 
-    ckpt = torch.load(tiny_run / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=False)
+    ckpt = torch.load(
+        tiny_run / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=False
+    )
     assert ckpt["egofusion_config"]["data"]["preset"] == "tiny"
     assert ckpt["egofusion_config"]["optimizer"]["lr"] == pytest.approx(1e-4)
 
@@ -80,20 +86,27 @@ def test_checkpoint_carries_the_resolved_config(tiny_run):
 def test_resume_continues_epochs_optimizer_and_scheduler(tiny_run, tiny_cache_dir, tmp_path):
     import torch
 
-    first = torch.load(tiny_run / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=False)
+    first = torch.load(
+        tiny_run / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=False
+    )
     run_dir = tmp_path / "resumed"
     overrides = tiny_overrides(tiny_cache_dir, run_dir)
     overrides = [o for o in overrides if not o.startswith("trainer.max_epochs")]
     ckpt_path = tiny_run / "checkpoints" / "last.ckpt"
     run_train([*overrides, "trainer.max_epochs=3", f"ckpt_path={ckpt_path}"], cwd=tmp_path)
-    resumed = torch.load(run_dir / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=False)
+    resumed = torch.load(
+        run_dir / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=False
+    )
     assert first["epoch"] == 1 and resumed["epoch"] == 2
     assert resumed["global_step"] == first["global_step"] + 2
     step_first = first["optimizer_states"][0]["state"][0]["step"]
     step_resumed = resumed["optimizer_states"][0]["state"][0]["step"]
     assert float(step_resumed) == float(step_first) + 2  # AdamW moments carried on
     sched = resumed["lr_schedulers"][0]
-    assert sched["patience"] == 5 and sched["last_epoch"] == first["lr_schedulers"][0]["last_epoch"] + 1
+    assert (
+        sched["patience"] == 5
+        and sched["last_epoch"] == first["lr_schedulers"][0]["last_epoch"] + 1
+    )
 
 
 def test_same_seed_deterministic_mode_gives_identical_metrics(tiny_cache_dir, tmp_path):
@@ -101,8 +114,13 @@ def test_same_seed_deterministic_mode_gives_identical_metrics(tiny_cache_dir, tm
     for name in ("a", "b"):
         run_dir = tmp_path / name
         run_train(
-            [*tiny_overrides(tiny_cache_dir, run_dir), "trainer.deterministic=true", "seed=7",
-             "evaluation.baselines=[mean_motion]", "data.num_workers=1"],
+            [
+                *tiny_overrides(tiny_cache_dir, run_dir),
+                "trainer.deterministic=true",
+                "seed=7",
+                "evaluation.baselines=[mean_motion]",
+                "data.num_workers=1",
+            ],
             cwd=tmp_path,
         )
         results.append((run_dir / "metrics.json").read_text())

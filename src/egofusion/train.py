@@ -57,7 +57,8 @@ def build_module(cfg: DictConfig):
 def find_last_checkpoint(outputs: Path, exclude: Path | None = None) -> Path | None:
     """The newest ``checkpoints/last.ckpt`` under ``outputs`` (the ``resume=true`` shortcut)."""
     candidates = [
-        p for p in Path(outputs).glob("**/checkpoints/last.ckpt")
+        p
+        for p in Path(outputs).glob("**/checkpoints/last.ckpt")
         if exclude is None or exclude.resolve() not in p.resolve().parents
     ]
     return max(candidates, key=lambda p: p.stat().st_mtime) if candidates else None
@@ -72,7 +73,9 @@ def _resolve_ckpt(cfg: DictConfig, run_dir: Path) -> str | None:
     if cfg.get("resume"):
         found = find_last_checkpoint(Path("outputs"), exclude=run_dir)
         if found is None:
-            log.warning("resume=true but no outputs/**/checkpoints/last.ckpt exists; starting fresh")
+            log.warning(
+                "resume=true but no outputs/**/checkpoints/last.ckpt exists; starting fresh"
+            )
             return None
         log.info("Resuming from %s", found)
         return str(found)
@@ -84,15 +87,24 @@ def _build_trainer(cfg: DictConfig, run_dir: Path, extra_callbacks: list | None 
     from lightning.pytorch.callbacks import LearningRateMonitor, ModelCheckpoint, RichProgressBar
 
     checkpoint = ModelCheckpoint(
-        dirpath=run_dir / "checkpoints", filename="best", monitor="val/loss", mode="min",
-        save_top_k=1, save_last=True, auto_insert_metric_name=False,
+        dirpath=run_dir / "checkpoints",
+        filename="best",
+        monitor="val/loss",
+        mode="min",
+        save_top_k=1,
+        save_last=True,
+        auto_insert_metric_name=False,
     )
     callbacks = [checkpoint, LearningRateMonitor(logging_interval="epoch"), RichProgressBar()]
     callbacks += extra_callbacks or []
     logger = hydra.utils.instantiate(cfg.logger) if cfg.get("logger") else False
     trainer = hydra.utils.instantiate(
-        cfg.trainer, callbacks=callbacks, logger=logger, default_root_dir=str(run_dir),
-        enable_checkpointing=True, _convert_="all",
+        cfg.trainer,
+        callbacks=callbacks,
+        logger=logger,
+        default_root_dir=str(run_dir),
+        enable_checkpointing=True,
+        _convert_="all",
     )
     assert isinstance(trainer, pl.Trainer)
     return trainer, checkpoint
@@ -128,9 +140,7 @@ def _baselines(cfg: DictConfig, datamodule) -> dict[str, dict[str, Any]]:
             if not sequence.has_velodyne:
                 log.warning("kiss_icp: sequence %s has no velodyne scans; skipped", seq)
                 continue
-            out["kiss_icp"][seq] = bl.kiss_icp_trajectory_cached(
-                sequence, Path(cfg.data.cache_dir)
-            )
+            out["kiss_icp"][seq] = bl.kiss_icp_trajectory_cached(sequence, Path(cfg.data.cache_dir))
     return out
 
 
@@ -143,8 +153,13 @@ def evaluate_and_write(cfg, trainer, module, datamodule, run_dir: Path, ckpt_pat
     gt = {s: datamodule.test_poses(s) for s in predictions}
     writer = _tensorboard_writer(trainer)
     metrics = write_evaluation(
-        run_dir, gt, predictions, _baselines(cfg, datamodule), model_name=model_name(cfg),
-        writer=writer, step=trainer.global_step,
+        run_dir,
+        gt,
+        predictions,
+        _baselines(cfg, datamodule),
+        model_name=model_name(cfg),
+        writer=writer,
+        step=trainer.global_step,
     )
     name = model_name(cfg)
     if writer is not None:
@@ -165,7 +180,11 @@ def _log_run_info(cfg: DictConfig, trainer, run_dir: Path) -> None:
         writer.add_text("config", "```yaml\n" + text + "\n```", 0)
         # Fig. 4.1: train and validation loss per epoch on one chart (CUSTOM SCALARS tab).
         writer.add_custom_scalars(
-            {"loss": {"train vs val per epoch": ["Multiline", ["loss_epoch/train", "loss_epoch/val"]]}}
+            {
+                "loss": {
+                    "train vs val per epoch": ["Multiline", ["loss_epoch/train", "loss_epoch/val"]]
+                }
+            }
         )
 
 
@@ -228,7 +247,11 @@ def train(cfg: DictConfig) -> float:
         return math.inf
     best = checkpoint.best_model_score
     best_val = float(best) if best is not None else math.inf
-    test_ckpt = "best" if cfg.evaluation.get("test_ckpt", "best") == "best" and checkpoint.best_model_path else None
+    test_ckpt = (
+        "best"
+        if cfg.evaluation.get("test_ckpt", "best") == "best" and checkpoint.best_model_path
+        else None
+    )
     metrics = evaluate_and_write(cfg, trainer, module, datamodule, run_dir, test_ckpt)
     _log_hparams(cfg, trainer, metrics, best_val)
     _update_latest_link(run_dir)
@@ -261,10 +284,13 @@ def _print_summary(metrics: dict, run_dir: Path) -> None:
         table.add_column(f"{key} [{unit}]", justify="right")
     for method, per_seq in metrics.items():
         mean = per_seq.get("mean", {})
-        table.add_row(method, *(
-            "nan" if mean.get(k) is None or not math.isfinite(mean[k]) else f"{mean[k]:.4g}"
-            for k in METRIC_KEYS
-        ))
+        table.add_row(
+            method,
+            *(
+                "nan" if mean.get(k) is None or not math.isfinite(mean[k]) else f"{mean[k]:.4g}"
+                for k in METRIC_KEYS
+            ),
+        )
     Console(file=sys.stderr).print(table)
 
 

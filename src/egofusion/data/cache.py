@@ -290,17 +290,11 @@ def load_cache(folder: PathLike, expected_key: str | None = None) -> CacheEntry:
 
 def _make_flow(config: PrepConfig) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
     """One flow object per sequence (DIS/Farneback/RAFT set-up is not repeated per pair)."""
-    from egofusion.data import flow as flow_mod
+    from egofusion.data.flow import FlowEstimator
 
-    kwargs: dict[str, Any] = {"method": config.flow_method, "preset": config.flow_preset}
-    if config.raft_weights is not None:
-        kwargs["raft_weights"] = config.raft_weights
-    est_cls = getattr(flow_mod, "FlowEstimator", None)
-    if est_cls is not None:
-        est = est_cls(**kwargs)
-        fn = getattr(est, "compute", None) or est
-        return fn
-    return lambda a, b: flow_mod.compute_flow(a, b, **kwargs)
+    return FlowEstimator(
+        method=config.flow_method, preset=config.flow_preset, raft_weights=config.raft_weights
+    )
 
 
 def _frame_stats(x: np.ndarray) -> np.ndarray:
@@ -415,7 +409,11 @@ def build_sequence_cache(
     flow_stats = np.zeros((n - 1, 2, 5)) if config.flow else None
     depth_stats = np.zeros((n, 5)) if config.depth else None
     flow_fn = _make_flow(config) if config.flow else None
-    P2, T_cam0_velo = seq.calib.P2, seq.calib.T_cam0_velo
+    # Project straight into the crop: shifting the principal point by the crop corner gives
+    # exactly project-then-crop (integer shift of the pixel grid) and drops the points outside
+    # the crop before the z-buffer sort, the dominant cost of preprocessing.
+    T_crop_img = np.array([[1.0, 0.0, -left], [0.0, 1.0, -top], [0.0, 0.0, 1.0]])
+    P2_crop, T_cam0_velo = T_crop_img @ seq.calib.P2, seq.calib.T_cam0_velo
 
     prev = None
     with _progress(progress) as bar:
@@ -424,8 +422,8 @@ def build_sequence_cache(
             img = seq.image(i)  # (H, W, 3) uint8
             rgb[i] = img[rows, cols].transpose(2, 0, 1)
             if depth is not None:
-                d = project_lidar(seq.scan(i), P2, T_cam0_velo, seq.image_size, config.min_depth)
-                di = d[rows, cols].astype(np.float16)
+                d = project_lidar(seq.scan(i), P2_crop, T_cam0_velo, (w, h), config.min_depth)
+                di = d.astype(np.float16)  # (h, w) metres, 0 = no return
                 depth[i, 0] = di
                 valid = di[di > 0]
                 depth_stats[i] = _frame_stats(valid)
@@ -507,6 +505,13 @@ def _combine(stats: np.ndarray) -> np.ndarray:
     )
 
 
+def _init_worker() -> None:
+    # One OpenCV thread per process: the processes already use the cores.
+    import cv2
+
+    cv2.setNumThreads(1)
+
+
 def _build_worker(args: tuple) -> tuple[str, str | None, list[str]]:
     root, seq_id, cache_dir, config, missing_modality = args
     with warnings.catch_warnings(record=True) as caught:
@@ -557,7 +562,11 @@ def build_caches(
             _check_velodyne(root, todo)
         jobs = [(str(root), s, str(cache_dir), config, missing_modality) for s in todo]
         with (
-            ProcessPoolExecutor(min(num_workers, len(jobs)), mp_context=get_context("spawn")) as ex,
+            ProcessPoolExecutor(
+                min(num_workers, len(jobs)),
+                mp_context=get_context("spawn"),
+                initializer=_init_worker,
+            ) as ex,
             _progress(progress) as bar,
         ):
             task = bar.add_task(

@@ -34,13 +34,13 @@ def project_points(
             f"P2 must be (3, 4) and T_cam0_velo (4, 4), got {P2.shape}, {T_cam0_velo.shape}"
         )
     M = P2 @ T_cam0_velo  # (3, 4): velodyne -> image_2 homogeneous pixels
-    xyz = pts[:, :3].astype(np.float64)
-    uvw = xyz @ M[:, :3].T + M[:, 3]  # (M, 3)
-    w = uvw[:, 2]
+    x, y, z = (pts[:, k].astype(np.float64) for k in range(3))
+    # Row by row instead of an (M, 3) @ (3, 3) matmul: no BLAS threads, steadier on 2 cores.
+    su, sv, w = (M[r, 0] * x + M[r, 1] * y + M[r, 2] * z + M[r, 3] for r in range(3))
     with np.errstate(divide="ignore", invalid="ignore"):
         safe = np.where(w > 0, w, np.nan)
-        u = uvw[:, 0] / safe
-        v = uvw[:, 1] / safe
+        u = su / safe
+        v = sv / safe
     return u, v, w
 
 

@@ -41,6 +41,7 @@ DIS_PRESETS = {
 FARNEBACK_PARAMS = dict(
     pyr_scale=0.5, levels=5, winsize=15, iterations=3, poly_n=5, poly_sigma=1.2, flags=0
 )
+_RAFT_MIN_SIZE = 128  # torchvision raft: 8 * 2 ** (num_levels=4)
 _RAFT_WEIGHTS_ENUM = {"raft_small": "Raft_Small_Weights", "raft_large": "Raft_Large_Weights"}
 
 
@@ -67,7 +68,9 @@ def _to_gray(img: np.ndarray) -> np.ndarray:
 def _check_pair(img1: np.ndarray, img2: np.ndarray) -> None:
     for name, img in (("img1", img1), ("img2", img2)):
         if img.dtype != np.uint8 or not (img.ndim == 2 or img.ndim == 3 and img.shape[2] == 3):
-            raise ValueError(f"{name} must be (H, W, 3) RGB or (H, W) uint8, got {img.shape} {img.dtype}")
+            raise ValueError(
+                f"{name} must be (H, W, 3) RGB or (H, W) uint8, got {img.shape} {img.dtype}"
+            )
     if img1.shape != img2.shape:
         raise ValueError(f"img1 and img2 differ in shape: {img1.shape} vs {img2.shape}")
 
@@ -102,7 +105,9 @@ class FlowEstimator:
         self._raft: Any = None
         if method == "dis":
             if preset not in DIS_PRESETS:
-                raise ValueError(f"unknown DIS preset {preset!r}; expected one of {tuple(DIS_PRESETS)}")
+                raise ValueError(
+                    f"unknown DIS preset {preset!r}; expected one of {tuple(DIS_PRESETS)}"
+                )
             self._dis = cv2.DISOpticalFlow_create(DIS_PRESETS[preset])
         elif method.startswith("raft"):
             self._build_raft(raft_weights, device, num_flow_updates)
@@ -117,7 +122,7 @@ class FlowEstimator:
             raise FlowWeightsMissing(
                 f"RAFT weights for {self.method} not found: expected the file {path} "
                 f"(torchvision {enum}.DEFAULT, {os.path.basename(str(path))}). Nothing is "
-                "downloaded. On a machine with network run once: python -c \"import "
+                'downloaded. On a machine with network run once: python -c "import '
                 f"torchvision; torchvision.models.optical_flow.{self.method}(weights='DEFAULT')\" "
                 f"and copy {default_raft_weights_path(self.method)} here, or pass "
                 "raft_weights=/path/to/file.pth; or use method='dis' (no weights needed)."
@@ -160,8 +165,12 @@ class FlowEstimator:
             t = torch.from_numpy(np.ascontiguousarray(img)).permute(2, 0, 1)[None].float()
             return (t / 127.5 - 1.0).to(self._device)
 
-        # RAFT works at 1/8 resolution: pad (replicate) to multiples of 8, cut the flow back.
-        ph, pw = (-H) % 8, (-W) % 8
+        # RAFT works at 1/8 resolution and its 4-level correlation pyramid needs feature maps
+        # of at least 16x16: pad (replicate) to multiples of 8 and at least 128, cut back after.
+        ph, pw = (
+            (max(-(-H // 8) * 8, _RAFT_MIN_SIZE) - H),
+            (max(-(-W // 8) * 8, _RAFT_MIN_SIZE) - W),
+        )
         pad = (pw // 2, pw - pw // 2, ph // 2, ph - ph // 2)
         a, b = (F.pad(prep(i), pad, mode="replicate") for i in (img1, img2))
         with torch.inference_mode():

@@ -33,7 +33,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from egofusion.data.kitti import KittiFormatError, NoVelodyneError, read_poses, write_poses
-from egofusion.geometry import integrate_targets, se3_inverse
+from egofusion.geometry import integrate_targets
 
 if TYPE_CHECKING:
     from kiss_icp.config import KISSConfig
@@ -67,7 +67,9 @@ def mean_motion_trajectory(target_mean: np.ndarray, n_frames: int) -> np.ndarray
     """
     mean = np.asarray(target_mean, dtype=np.float64).reshape(-1)
     if mean.shape != (3,) or not np.all(np.isfinite(mean)):
-        raise ValueError(f"target_mean must be 3 finite numbers (dx, dz, dyaw), got {target_mean!r}")
+        raise ValueError(
+            f"target_mean must be 3 finite numbers (dx, dz, dyaw), got {target_mean!r}"
+        )
     if n_frames < 1:
         raise ValueError(f"n_frames must be >= 1, got {n_frames}")
     return integrate_targets(np.tile(mean, (n_frames - 1, 1)))  # (N, 4, 4)
@@ -218,8 +220,10 @@ def run_kiss_icp(
         raise ValueError("no scans given to KISS-ICP")
 
     T_w_velo = np.stack(poses_velo)  # (N, 4, 4)
-    T_w_cam0 = Tr @ T_w_velo @ se3_inverse(Tr)  # (N, 4, 4)
-    T_w_cam0 = se3_inverse(T_w_cam0[0]) @ T_w_cam0
+    # np.linalg.inv, not se3_inverse: KITTI's Tr is orthonormal only to ~1e-7, and the exact
+    # inverse keeps Tr @ I @ inv(Tr) = I (KISS-ICP's own KITTI loader does the same).
+    T_w_cam0 = Tr @ T_w_velo @ np.linalg.inv(Tr)  # (N, 4, 4)
+    T_w_cam0 = np.linalg.inv(T_w_cam0[0]) @ T_w_cam0
     result = KissICPResult(
         poses=T_w_cam0,
         poses_velo=T_w_velo,
@@ -248,7 +252,11 @@ def kiss_icp_poses(
     Same arguments as :func:`run_kiss_icp`; use that one for the timings.
     """
     return run_kiss_icp(
-        scans, T_cam0_velo, max_range=max_range, deskew=deskew, voxel_size=voxel_size,
+        scans,
+        T_cam0_velo,
+        max_range=max_range,
+        deskew=deskew,
+        voxel_size=voxel_size,
         progress=progress,
     ).poses
 
@@ -277,7 +285,9 @@ def kiss_icp_cache_key(sequence: KittiSequence, config: KISSConfig) -> str:
     return hashlib.sha256(blob).hexdigest()[:16]
 
 
-def kiss_icp_cache_path(sequence: KittiSequence, cache_dir: str | os.PathLike, config: KISSConfig) -> Path:
+def kiss_icp_cache_path(
+    sequence: KittiSequence, cache_dir: str | os.PathLike, config: KISSConfig
+) -> Path:
     """``<cache_dir>/baselines/kiss_icp/<seq>-<hash>.txt``."""
     key = kiss_icp_cache_key(sequence, config)
     return Path(cache_dir) / CACHE_SUBDIR / f"{sequence.seq_id}-{key}.txt"

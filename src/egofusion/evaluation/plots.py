@@ -120,6 +120,9 @@ def plot_rpe_over_time(
         twin = ax.twinx()
         twin.plot(t, vel, color="gray", lw=0.8, ls="--", label=vlabel)
         twin.set_ylabel(vlabel, color="gray")
+        # both are non-negative; a zero floor also keeps a constant velocity readable
+        twin.set_ylim(bottom=0.0, top=max(float(np.max(vel, initial=0.0)) * 1.1, 1e-6))
+        ax.set_ylim(bottom=0.0)
         ax.set_ylabel(ylabel)
         ax.grid(True, alpha=0.3)
         handles = ax.get_legend_handles_labels()
@@ -158,7 +161,9 @@ def plot_metric_boxplots(
         ax.boxplot(data, showmeans=True)
         ax.set_xticks(range(1, len(methods) + 1), methods)
         for i, vals in enumerate(data, start=1):  # individual sequences on top of the boxes
-            ax.plot(np.full(len(vals), i), vals, "o", ms=3, alpha=0.6, color="tab:blue")
+            ax.plot(
+                np.full(len(vals), i), vals, "o", ms=3, alpha=0.6, color="tab:blue", gid="values"
+            )
         ax.set_ylabel(labels.get(key, key))
         ax.grid(True, axis="y", alpha=0.3)
         ax.tick_params(axis="x", labelrotation=20)

@@ -76,9 +76,7 @@ def comparison_table(metrics: Mapping[str, Metrics]) -> pd.DataFrame:
     return _rows("method", metrics)
 
 
-def robustness_table(
-    results: Mapping[str, Metrics], clean: str = "clean"
-) -> pd.DataFrame:
+def robustness_table(results: Mapping[str, Metrics], clean: str = "clean") -> pd.DataFrame:
     """One row per (degradation, sequence), the ``clean`` rows first, with deltas vs clean.
 
     ``results`` is ``{degradation: {seq: metrics}}``; columns are the five metrics followed by

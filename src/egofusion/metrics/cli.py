@@ -31,7 +31,9 @@ def _read_poses_local(path: str | Path) -> np.ndarray:
     try:
         text = path.read_text()
     except OSError as exc:
-        raise ValueError(f"{path}: cannot read ({exc.strerror or exc}); expected a KITTI poses file") from None
+        raise ValueError(
+            f"{path}: cannot read ({exc.strerror or exc}); expected a KITTI poses file"
+        ) from None
     rows = []
     for lineno, line in enumerate(text.splitlines(), start=1):
         if not line.strip():
@@ -44,7 +46,9 @@ def _read_poses_local(path: str | Path) -> np.ndarray:
         try:
             rows.append([float(v) for v in fields])
         except ValueError:
-            raise ValueError(f"{path}, line {lineno}: not a number in {line.strip()[:60]!r}") from None
+            raise ValueError(
+                f"{path}, line {lineno}: not a number in {line.strip()[:60]!r}"
+            ) from None
     if not rows:
         raise ValueError(f"{path}: no poses found; expected 12 numbers per line")
     return poses_from_kitti_rows(np.asarray(rows))

@@ -46,6 +46,8 @@ class DeepVO(nn.Module):
         dropout: dropout between LSTM layers and on the LSTM output.
         conv_dropout: dropout after each conv block.
         width: multiplier of the conv channels (1.0 = FlowNetS widths; e.g. 0.25 for CPU).
+        pair_rgb: must be True; accepted so the model config can also tell the data module to
+            serve ``rgb_next`` (``conf/fusion/deepvo.yaml`` holds both in one group).
     """
 
     modalities: tuple[str, ...] = ("rgb",)
@@ -59,8 +61,12 @@ class DeepVO(nn.Module):
         dropout: float = 0.5,
         conv_dropout: float = 0.2,
         width: float = 1.0,
+        pair_rgb: bool = True,
     ) -> None:
         super().__init__()
+        if not pair_rgb:
+            raise ValueError("DeepVO needs consecutive frame pairs: pair_rgb must be true")
+        self.pair_rgb = True
         if window < 1 or lstm_layers < 1 or lstm_hidden < 1 or width <= 0:
             raise ValueError("window, lstm_layers, lstm_hidden must be >= 1 and width > 0")
         self.window = int(window)

@@ -167,9 +167,11 @@ def _branch_encoders(
 
 class _FusionBase(nn.Module):
     """Shared attributes: ``modalities`` (canonical order), ``branches`` (name -> channels),
-    ``branch_modalities`` (name -> modalities) and ``window = 1`` (single frame pairs)."""
+    ``branch_modalities`` (name -> modalities), ``window = 1`` (single frame pairs) and
+    ``pair_rgb = False`` (no ``rgb_next`` needed)."""
 
     window: int = 1
+    pair_rgb: bool = False
 
     def __init__(self, branch_modalities: Mapping[str, tuple[str, ...]]) -> None:
         super().__init__()

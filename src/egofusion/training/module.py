@@ -19,7 +19,7 @@ import torch
 from torch import nn
 
 from egofusion.models.fusion import PoseOutput
-from egofusion.models.loss import PoseLoss
+from egofusion.models.loss import PoseLoss, late_fusion_loss
 
 __all__ = ["EgomotionModule", "NonFiniteLossError"]
 
@@ -81,12 +81,9 @@ class EgomotionModule(pl.LightningModule):
         return self.model(batch)
 
     def _losses(self, out: PoseOutput, target: torch.Tensor) -> dict[str, torch.Tensor]:
-        parts = self.loss(out.pose, target)
         if out.branch_poses and self.aux_loss_weight > 0:
-            aux = torch.stack([self.loss(p, target)["loss"] for p in out.branch_poses.values()])
-            parts["aux"] = aux.mean()
-            parts["loss"] = parts["loss"] + self.aux_loss_weight * parts["aux"]
-        return parts
+            return late_fusion_loss(out, target, self.loss, self.aux_loss_weight)
+        return self.loss(out.pose, target)
 
     def _shared_step(self, batch: Mapping[str, Any], stage: str) -> torch.Tensor:
         out = self(batch)
@@ -100,12 +97,23 @@ class EgomotionModule(pl.LightningModule):
             )
         batch_size = batch["target"].shape[0]
         on_step = stage == "train"
-        self.log(f"{stage}/loss", loss, on_step=on_step, on_epoch=True, prog_bar=True,
-                 batch_size=batch_size)
-        for name in ("trans", "rot", "x", "z", "yaw", "aux"):
-            if name in parts:
-                self.log(f"{stage}/loss_{name}", parts[name], on_step=False, on_epoch=True,
-                         batch_size=batch_size)
+        self.log(
+            f"{stage}/loss",
+            loss,
+            on_step=on_step,
+            on_epoch=True,
+            prog_bar=True,
+            batch_size=batch_size,
+        )
+        for name in parts:
+            if name != "loss":
+                self.log(
+                    f"{stage}/loss_{name}",
+                    parts[name],
+                    on_step=False,
+                    on_epoch=True,
+                    batch_size=batch_size,
+                )
         return loss
 
     # ------------------------------------------------------------------ Lightning hooks
@@ -136,7 +144,9 @@ class EgomotionModule(pl.LightningModule):
     def test_step(self, batch: Mapping[str, Any], batch_idx: int) -> None:
         out = self(batch)
         pose = out.pose.detach().float().cpu().numpy()
-        frames = np.asarray(batch["frame"].cpu() if torch.is_tensor(batch["frame"]) else batch["frame"])
+        frames = np.asarray(
+            batch["frame"].cpu() if torch.is_tensor(batch["frame"]) else batch["frame"]
+        )
         sequences = batch["sequence"]
         if pose.ndim == 3:  # sequence model: (B, T, 3), "frame" is the window's first frame
             for b in range(pose.shape[0]):
@@ -166,8 +176,12 @@ class EgomotionModule(pl.LightningModule):
         scheduler = self.scheduler_factory(optimizer=optimizer)
         return {
             "optimizer": optimizer,
-            "lr_scheduler": {"scheduler": scheduler, "monitor": self.monitor,
-                             "interval": "epoch", "frequency": 1},
+            "lr_scheduler": {
+                "scheduler": scheduler,
+                "monitor": self.monitor,
+                "interval": "epoch",
+                "frequency": 1,
+            },
         }
 
     def on_save_checkpoint(self, checkpoint: dict[str, Any]) -> None:

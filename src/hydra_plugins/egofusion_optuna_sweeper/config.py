@@ -5,8 +5,6 @@ a durable default storage, a ``pruner`` key and ``_recursive_: false`` (the swee
 sampler and pruner itself, after it knows how many trials the stored study already holds).
 """
 
-from __future__ import annotations
-
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -15,9 +13,7 @@ from hydra.core.config_store import ConfigStore
 
 @dataclass
 class EgofusionOptunaSweeperConf:
-    _target_: str = (
-        "hydra_plugins.egofusion_optuna_sweeper.optuna_sweeper.EgofusionOptunaSweeper"
-    )
+    _target_: str = "hydra_plugins.egofusion_optuna_sweeper.optuna_sweeper.EgofusionOptunaSweeper"
     # Keep `sampler` and `pruner` as configs until the sweeper builds them.
     _recursive_: bool = False
 

@@ -1,0 +1,35 @@
+"""``egofusion-synth``: generate a synthetic KITTI world from the command line.
+
+Example: ``egofusion-synth --preset default --out data/synthetic --seed 0 --sequences 00-10``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+from egofusion.data.synth.presets import PRESETS
+from egofusion.data.synth.world import generate_world, parse_sequences
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="egofusion-synth", description=__doc__.splitlines()[0])
+    ap.add_argument("--preset", choices=sorted(PRESETS), default="default")
+    ap.add_argument("--out", required=True, help="output folder (KITTI odometry layout)")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--sequences", default=None, help="e.g. 00-10 or 00,04,09 (default: the preset's)")
+    ap.add_argument("--no-progress", action="store_true", help="no progress bar")
+    args = ap.parse_args(argv)
+    try:
+        seqs = parse_sequences(args.sequences)
+    except ValueError as e:
+        ap.error(str(e))
+    t0 = time.perf_counter()
+    out = generate_world(args.out, args.preset, args.seed, seqs, progress=not args.no_progress)
+    print(f"wrote {out} in {time.perf_counter() - t0:.1f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

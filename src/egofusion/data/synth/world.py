@@ -1,0 +1,249 @@
+"""Generate a whole synthetic KITTI world on disk: trajectory -> scene -> render -> KITTI files.
+
+Last stage of the synthetic world. ``generate_world`` writes KITTI's odometry layout
+(``sequences/NN/{image_2, velodyne, calib.txt, times.txt}``, ``poses/NN.txt``) through the
+writers of data/kitti.py into a temporary sibling folder, writes ``synth_manifest.json`` last
+and renames the folder into place, so a killed run never looks complete; ``ensure_world``
+reuses a complete world and regenerates anything else. Sequence 03 has no velodyne/, as in
+KITTI.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import time
+import uuid
+from collections.abc import Iterable
+from dataclasses import dataclass
+from pathlib import Path
+
+from egofusion.data.kitti import (
+    Calibration,
+    write_calib,
+    write_image,
+    write_poses,
+    write_times,
+    write_velodyne,
+)
+from egofusion.data.synth.presets import SynthPreset, get_preset
+from egofusion.data.synth.render import SequenceRenderer
+from egofusion.data.synth.rig import calibration_for, image_size_for
+from egofusion.data.synth.scene import MovingCars, StaticScene, build_scene
+from egofusion.data.synth.trajectory import Trajectory, generate_trajectory
+
+__all__ = [
+    "MANIFEST",
+    "SYNTH_VERSION",
+    "NO_VELODYNE",
+    "SequenceWorld",
+    "build_sequence",
+    "generate_world",
+    "ensure_world",
+    "world_dir",
+    "is_complete",
+]
+
+MANIFEST = "synth_manifest.json"
+#: Bump when the generated content changes, so cached worlds are regenerated.
+SYNTH_VERSION = 1
+#: Sequences written without velodyne/, like KITTI's 03 (no raw LiDAR released).
+NO_VELODYNE = frozenset({"03"})
+
+
+@dataclass
+class SequenceWorld:
+    """Everything known about one synthetic sequence (ground truth beyond the files, too)."""
+
+    seq_id: str
+    preset: SynthPreset
+    trajectory: Trajectory
+    scene: StaticScene
+    cars: MovingCars
+    calib: Calibration
+    image_size: tuple[int, int]  # (W, H)
+    renderer: SequenceRenderer
+
+    @property
+    def has_velodyne(self) -> bool:
+        return self.seq_id not in NO_VELODYNE
+
+
+def build_sequence(
+    seq_id: str, preset: str | SynthPreset = "default", seed: int = 0, n_frames: int | None = None
+) -> SequenceWorld:
+    """Trajectory, scene and renderer of one sequence (nothing written, nothing rendered yet)."""
+    p = get_preset(preset)
+    seq_id = f"{int(seq_id):02d}"
+    n = p.n_frames(seq_id) if n_frames is None else int(n_frames)
+    traj = generate_trajectory(seq_id, n, seed)
+    scene, cars = build_scene(traj, seed)
+    calib = calibration_for(seq_id, p.scale)
+    size = image_size_for(seq_id, p.scale)
+    renderer = SequenceRenderer(
+        scene=scene, cars=cars, T_w_cam0=traj.T_w_cam0, times=traj.times, s_ego=traj.s,
+        calib=calib, image_size=size, supersample=p.supersample, lidar_azimuth=p.lidar_azimuth,
+        lidar_range=p.lidar_range, shadows=p.shadows, texture_octaves=p.texture_octaves,
+    )  # fmt: skip
+    return SequenceWorld(seq_id, p, traj, scene, cars, calib, size, renderer)
+
+
+def parse_sequences(spec: str | Iterable[str] | None) -> list[str] | None:
+    """``"00-10"``, ``"00,04,09"`` or a list -> sorted two-digit ids (None passes through)."""
+    if spec is None:
+        return None
+    parts = spec.split(",") if isinstance(spec, str) else list(spec)
+    out: set[str] = set()
+    for part in parts:
+        part = str(part).strip()
+        if not part:
+            continue
+        try:
+            if "-" in part:
+                a, b = part.split("-", 1)
+                out.update(f"{k:02d}" for k in range(int(a), int(b) + 1))
+            else:
+                out.add(f"{int(part):02d}")
+        except ValueError:
+            raise ValueError(f"bad sequence spec {part!r}; use e.g. 00-10 or 00,04,09") from None
+    return sorted(out)
+
+
+def _manifest(p: SynthPreset, seed: int, seqs: list[str]) -> dict:
+    return {
+        "version": SYNTH_VERSION,
+        "preset": p.name,
+        "seed": int(seed),
+        "sequences": seqs,
+        "frames": {s: p.n_frames(s) for s in seqs},
+        "scale": p.scale,
+    }
+
+
+def is_complete(out_dir: str | Path, preset: str | SynthPreset, seed: int, sequences: list[str] | None = None) -> bool:
+    """True if ``out_dir`` holds a finished world of this preset, seed and sequences."""
+    p = get_preset(preset)
+    seqs = parse_sequences(sequences) or list(p.sequences)
+    try:
+        found = json.loads((Path(out_dir) / MANIFEST).read_text())
+    except (OSError, ValueError):
+        return False
+    return found == _manifest(p, seed, seqs)
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def _clean_stale_temps(out_dir: Path) -> None:
+    """Remove temporary siblings left by killed generations (their process is gone)."""
+    for tmp in out_dir.parent.glob(f".{out_dir.name}.tmp-*"):
+        try:
+            pid = int(tmp.name.rsplit("-", 2)[-2])
+        except ValueError:
+            continue
+        if not _pid_alive(pid):
+            shutil.rmtree(tmp, ignore_errors=True)
+
+
+def generate_world(
+    out_dir: str | Path,
+    preset: str | SynthPreset = "default",
+    seed: int = 0,
+    sequences: list[str] | str | None = None,
+    progress: bool = True,
+) -> Path:
+    """Render and write a synthetic KITTI world into ``out_dir`` (replaced atomically); returns it.
+
+    ``sequences`` defaults to the preset's (ranges like "00-10" are accepted). Deterministic in
+    ``seed``: the random streams are seeded from ``(seed, sequence, stage)``.
+    """
+    p = get_preset(preset)
+    seqs = parse_sequences(sequences) or list(p.sequences)
+    out_dir = Path(out_dir).absolute()
+    out_dir.parent.mkdir(parents=True, exist_ok=True)
+    _clean_stale_temps(out_dir)
+    tmp = out_dir.parent / f".{out_dir.name}.tmp-{os.getpid()}-{uuid.uuid4().hex[:8]}"
+    tmp.mkdir()
+    total = sum(p.n_frames(s) for s in seqs)
+    try:
+        with _progress(progress, total, f"synth {p.name} seed {seed}") as advance:
+            timings = {}
+            for seq in seqs:
+                t0 = time.perf_counter()
+                world = build_sequence(seq, p, seed)
+                _write_sequence(world, tmp, advance)
+                timings[seq] = time.perf_counter() - t0
+        manifest = _manifest(p, seed, seqs)
+        (tmp / "synth_timings.json").write_text(json.dumps(timings, indent=1))
+        (tmp / MANIFEST).write_text(json.dumps(manifest, indent=1))  # last: marks completion
+        if out_dir.exists():
+            trash = out_dir.parent / f".{out_dir.name}.old-{os.getpid()}-{uuid.uuid4().hex[:8]}"
+            os.rename(out_dir, trash)
+            shutil.rmtree(trash, ignore_errors=True)
+        os.rename(tmp, out_dir)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return out_dir
+
+
+def _write_sequence(world: SequenceWorld, root: Path, advance) -> None:
+    seq_dir = root / "sequences" / world.seq_id
+    (seq_dir / "image_2").mkdir(parents=True)
+    if world.has_velodyne:
+        (seq_dir / "velodyne").mkdir()
+    write_calib(seq_dir / "calib.txt", world.calib, write_scale=True)
+    write_times(seq_dir / "times.txt", world.trajectory.times)
+    write_poses(root / "poses" / f"{world.seq_id}.txt", world.trajectory.T_w_cam0)
+    for i in range(len(world.trajectory.times)):
+        fr = world.renderer.render(i, lidar=world.has_velodyne)
+        write_image(seq_dir / "image_2" / f"{i:06d}.png", fr.image)
+        if world.has_velodyne:
+            write_velodyne(seq_dir / "velodyne" / f"{i:06d}.bin", fr.scan)
+        advance()
+
+
+class _progress:
+    """A rich progress bar over frames (or nothing when disabled); yields ``advance()``."""
+
+    def __init__(self, enabled: bool, total: int, label: str) -> None:
+        self.enabled, self.total, self.label = enabled, total, label
+        self._bar = None
+
+    def __enter__(self):
+        if not self.enabled:
+            return lambda: None
+        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+        self._bar = Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
+                             TimeRemainingColumn(), transient=False)  # fmt: skip
+        self._bar.__enter__()
+        task = self._bar.add_task(self.label, total=self.total)
+        return lambda: self._bar.advance(task)
+
+    def __exit__(self, *exc):
+        if self._bar is not None:
+            self._bar.__exit__(*exc)
+        return False
+
+
+def world_dir(cache_dir: str | Path, preset: str | SynthPreset = "default", seed: int = 0) -> Path:
+    """``cache_dir/synthetic/<preset>-seed<seed>``."""
+    return Path(cache_dir) / "synthetic" / f"{get_preset(preset).name}-seed{int(seed)}"
+
+
+def ensure_world(cache_dir: str | Path, preset: str | SynthPreset = "default", seed: int = 0, progress: bool = True) -> Path:
+    """Path of a complete world of ``preset`` and ``seed`` under ``cache_dir``; generates it if
+    missing, incomplete (no or a different manifest, e.g. after a killed run) or outdated."""
+    out = world_dir(cache_dir, preset, seed)
+    if not is_complete(out, preset, seed):
+        generate_world(out, preset, seed, progress=progress)
+    return out

@@ -1,0 +1,42 @@
+"""Fig. 3.3 (RGB, flow, LiDAR depth) for a factory sequence, through the API and the CLI."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from kitti_factory import write_kitti_sequence
+
+from egofusion.data.figure import flow_to_rgb, main, make_figure
+from egofusion.data.kitti import read_image
+
+
+def test_make_figure_writes_png(tmp_path):
+    write_kitti_sequence(tmp_path / "data", "00", n_frames=3, size=(124, 38))
+    out = make_figure(tmp_path / "data", "00", 1, tmp_path / "fig" / "f.png")
+    img = read_image(out)
+    assert img.shape[0] > 300 and img.shape[1] > 300
+    assert img.std() > 10  # not blank
+
+
+def test_figure_without_velodyne_and_cli(tmp_path, capsys):
+    write_kitti_sequence(tmp_path, "03", n_frames=2, with_velodyne=False, with_poses=False)
+    out = tmp_path / "f03.png"
+    args = ["--root", str(tmp_path), "--sequence", "03", "--frame", "0", "--out", str(out)]
+    assert main([*args, "--flow", "farneback"]) == 0
+    assert out.is_file() and str(out) in capsys.readouterr().out
+    assert main(["--root", str(tmp_path), "--sequence", "03", "--frame", "1"]) == 2
+    assert "frame 1 out of range" in capsys.readouterr().err
+    assert main(["--root", str(tmp_path / "nope"), "--sequence", "00"]) == 2
+    assert "data_odometry_color" in capsys.readouterr().err
+
+
+def test_flow_to_rgb_white_at_zero():
+    rgb = flow_to_rgb(np.zeros((4, 5, 2), np.float32))
+    assert rgb.shape == (4, 5, 3) and rgb.dtype == np.uint8 and (rgb == 255).all()
+
+
+@pytest.mark.parametrize("frame", [-1, 2])
+def test_frame_range(tmp_path, frame):
+    write_kitti_sequence(tmp_path, "00", n_frames=3)
+    with pytest.raises(ValueError, match="out of range"):
+        make_figure(tmp_path, "00", frame, tmp_path / "x.png")

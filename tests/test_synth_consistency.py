@@ -1,0 +1,98 @@
+"""Physical consistency of the synthetic world: LiDAR, camera and poses agree with each other.
+
+(a) a LiDAR point projected with P2 @ Tr lands where the camera ray hits the same surface;
+(b) on static points, flow predicted from LiDAR depth and the ground-truth relative pose matches
+OpenCV DIS flow between the rendered images (default preset scale).
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from egofusion.data.kitti import read_velodyne
+from egofusion.data.synth import build_sequence, generate_world
+from egofusion.geometry import se3_inverse
+
+
+def _project(scan: np.ndarray, calib) -> tuple[np.ndarray, np.ndarray]:
+    """Image points ``(M, 2)`` and depth ``(M,)`` (z in camera 2) of velodyne points."""
+    X = scan[:, :3].astype(np.float64) @ calib.T_cam2_velo[:3, :3].T + calib.T_cam2_velo[:3, 3]
+    uvw = (calib.P2 @ calib.T_cam0_velo)[:, :3] @ scan[:, :3].T.astype(np.float64)
+    uvw = uvw.T + (calib.P2 @ calib.T_cam0_velo)[:, 3]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        uv = uvw[:, :2] / uvw[:, 2:3]
+    return uv, X[:, 2]
+
+
+def _in_image(uv: np.ndarray, z: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+    W, H = size
+    return (z > 0.5) & (uv[:, 0] >= 0) & (uv[:, 0] <= W - 1) & (uv[:, 1] >= 0) & (uv[:, 1] <= H - 1)
+
+
+@pytest.fixture(scope="module")
+def tiny_seq():
+    return build_sequence("00", "tiny", seed=0)
+
+
+def test_lidar_points_land_on_camera_surface(tiny_seq, tmp_path):
+    world = tiny_seq
+    fractions = []
+    for i in (0, 5, 9):
+        scan, dyn = world.renderer.render_lidar(i)
+        uv, z = _project(scan, world.calib)
+        keep = _in_image(uv, z, world.image_size) & ~dyn
+        assert keep.sum() > 200, "too few LiDAR points in the image to test"
+        depth, cam_dyn = world.renderer.cast_camera_depth(i, uv[keep])
+        static = ~cam_dyn
+        rel = np.abs(depth[static] - z[keep][static]) / z[keep][static]
+        fractions.append(float(np.mean(rel < 0.01)))
+    print(f"LiDAR/camera depth agreement within 1 %: {fractions}")
+    assert min(fractions) > 0.95
+
+
+def test_scan_on_disk_matches_renderer(tiny_seq, tmp_path):
+    root = generate_world(tmp_path / "w", "tiny", seed=0, sequences=["00"], progress=False)
+    disk = read_velodyne(root / "sequences" / "00" / "velodyne" / "000003.bin")
+    scan, _ = tiny_seq.renderer.render_lidar(3)
+    np.testing.assert_array_equal(disk, scan)
+
+
+def test_lidar_flow_matches_dis_flow():
+    world = build_sequence("00", "default", seed=0)
+    r, calib = world.renderer, world.calib
+    T = world.trajectory.T_w_cam0
+    T_cam2_cam0 = np.eye(4)
+    T_cam2_cam0[:3, 3] = np.linalg.solve(calib.P2[:, :3], calib.P2[:, 3])
+    epes = []
+    for i in (0, 40):
+        img1, _ = r.render_camera(i)
+        img2, dyn2 = r.render_camera(i + 1)
+        scan, dyn = r.render_lidar(i)
+        uv1, z1 = _project(scan, calib)
+        keep = _in_image(uv1, z1, world.image_size) & ~dyn
+        # Move the static points to frame i+1's camera 2 and project them.
+        X_c2 = scan[keep, :3].astype(np.float64) @ calib.T_cam2_velo[:3, :3].T + calib.T_cam2_velo[:3, 3]
+        T_c2b_c2a = T_cam2_cam0 @ se3_inverse(T[i + 1]) @ T[i] @ se3_inverse(T_cam2_cam0)
+        Xb = X_c2 @ T_c2b_c2a[:3, :3].T + T_c2b_c2a[:3, 3]
+        uvb = (Xb @ calib.P2[:, :3].T)
+        uvb = uvb[:, :2] / uvb[:, 2:3]
+        uva = uv1[keep]
+        ok = _in_image(uvb, Xb[:, 2], world.image_size)
+        # Visible in frame i+1 too (not occluded, not behind a moving car there).
+        depth_b, dyn_b = r.cast_camera_depth(i + 1, uvb[ok])
+        vis = (np.abs(depth_b - Xb[ok, 2]) < 0.01 * Xb[ok, 2]) & ~dyn_b
+        uva, uvb = uva[ok][vis], uvb[ok][vis]
+        g1 = cv2.cvtColor(img1, cv2.COLOR_RGB2GRAY)
+        g2 = cv2.cvtColor(img2, cv2.COLOR_RGB2GRAY)
+        dis = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_MEDIUM)
+        flow = dis.calc(g1, g2, None)
+        col = np.clip(np.floor(uva[:, 0] + 0.5).astype(int), 0, flow.shape[1] - 1)
+        row = np.clip(np.floor(uva[:, 1] + 0.5).astype(int), 0, flow.shape[0] - 1)
+        pred = uvb - uva
+        epe = np.linalg.norm(flow[row, col] - pred, axis=1)
+        epes.append(float(np.median(epe)))
+        print(f"frame {i}: {len(epe)} points, median EPE {np.median(epe):.3f} px, "
+              f"median |flow| {np.median(np.linalg.norm(pred, axis=1)):.2f} px")
+    assert max(epes) <= 1.0, epes
