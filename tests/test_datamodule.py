@@ -336,3 +336,12 @@ def test_datamodule_tiny_synthetic_world(tiny_cache_dir):
     frames = [int(f) for b in dm.test_dataloader() for f in b["frame"]]
     n09, n10 = len(dm.test_poses("09")), len(dm.test_poses("10"))
     assert frames == list(range(n09 - 1)) + list(range(n10 - 1))
+
+
+def test_datamodule_max_frames_per_sequence(root, tmp_path):
+    dm = _dm(root, tmp_path, max_frames_per_sequence=5, modalities=["flow"])
+    dm.setup()
+    assert dm.test_poses("09").shape == (5, 4, 4)
+    assert len(dm.splits["train"]) + len(dm.splits["val"]) == 2 * 4
+    assert _seen(dm.test_dataloader()) == [(s, t) for s in ("09", "10") for t in range(4)]
+    assert all(e.n_frames == 5 and not e.has_depth for e in dm.entries.values())

@@ -35,7 +35,9 @@ def test_layout_and_counts(world):
     for seq in TINY.sequences:
         d = world / "sequences" / seq
         n = TINY.n_frames(seq)
-        assert sorted(p.name for p in (d / "image_2").iterdir()) == [f"{i:06d}.png" for i in range(n)]
+        assert sorted(p.name for p in (d / "image_2").iterdir()) == [
+            f"{i:06d}.png" for i in range(n)
+        ]
         assert len(read_times(d / "times.txt")) == n
         np.testing.assert_allclose(read_times(d / "times.txt"), 0.1 * np.arange(n), atol=1e-9)
         poses = read_poses(world / "poses" / f"{seq}.txt")
@@ -74,14 +76,21 @@ def test_calibration_and_image_sizes(world):
 def test_determinism(world, tmp_path):
     again = generate_world(tmp_path / "again", "tiny", seed=0, sequences=["09"], progress=False)
     other = generate_world(tmp_path / "other", "tiny", seed=1, sequences=["09"], progress=False)
-    for rel in ("poses/09.txt", "sequences/09/image_2/000004.png", "sequences/09/velodyne/000004.bin"):
+    for rel in (
+        "poses/09.txt",
+        "sequences/09/image_2/000004.png",
+        "sequences/09/velodyne/000004.bin",
+    ):
         assert (again / rel).read_bytes() == (world / rel).read_bytes(), rel
         assert (other / rel).read_bytes() != (world / rel).read_bytes(), rel
 
 
 def test_cli(tmp_path):
     out = tmp_path / "cli"
-    assert synth_main(["--preset", "tiny", "--out", str(out), "--sequences", "03,10", "--no-progress"]) == 0
+    assert (
+        synth_main(["--preset", "tiny", "--out", str(out), "--sequences", "03,10", "--no-progress"])
+        == 0
+    )
     assert sorted(p.name for p in (out / "sequences").iterdir()) == ["03", "10"]
     assert is_complete(out, "tiny", 0, ["03", "10"])
     assert parse_sequences("00-02,09") == ["00", "01", "02", "09"]
@@ -94,8 +103,6 @@ def test_ensure_world_completes_killed_generation(world, tmp_path):
     target.parent.mkdir(parents=True)
     shutil.copytree(world, target)
     assert ensure_world(tmp_path, "tiny", 0) == target  # complete: reused as is
-    stamp = (target / MANIFEST).stat().st_mtime_ns
-    assert (target / MANIFEST).stat().st_mtime_ns == stamp
     # A killed run: no manifest, a frame missing, a stale temporary sibling of a dead process.
     (target / MANIFEST).unlink()
     (target / "sequences" / "00" / "image_2" / "000009.png").unlink()
@@ -113,7 +120,9 @@ def test_ensure_world_completes_killed_generation(world, tmp_path):
 @pytest.mark.parametrize("seed", [0, 1])
 def test_motion_statistics_default_preset(seed):
     p = PRESETS["default"]
-    stats = {s: motion_stats(generate_trajectory(s, p.n_frames(s), seed).T_w_cam0) for s in p.sequences}
+    stats = {
+        s: motion_stats(generate_trajectory(s, p.n_frames(s), seed).T_w_cam0) for s in p.sequences
+    }
     assert stats["01"]["speed_mean"] > 18.0
     assert stats["04"]["yaw_rate_max"] < 2.0
     for s in ("00", "03", "05", "07", "08", "10"):  # residential: KITTI means 6.3-8.2 m/s

@@ -73,10 +73,13 @@ def test_lidar_flow_matches_dis_flow():
         uv1, z1 = _project(scan, calib)
         keep = _in_image(uv1, z1, world.image_size) & ~dyn
         # Move the static points to frame i+1's camera 2 and project them.
-        X_c2 = scan[keep, :3].astype(np.float64) @ calib.T_cam2_velo[:3, :3].T + calib.T_cam2_velo[:3, 3]
+        X_c2 = (
+            scan[keep, :3].astype(np.float64) @ calib.T_cam2_velo[:3, :3].T
+            + calib.T_cam2_velo[:3, 3]
+        )
         T_c2b_c2a = T_cam2_cam0 @ se3_inverse(T[i + 1]) @ T[i] @ se3_inverse(T_cam2_cam0)
         Xb = X_c2 @ T_c2b_c2a[:3, :3].T + T_c2b_c2a[:3, 3]
-        uvb = (Xb @ calib.P2[:, :3].T)
+        uvb = Xb @ calib.P2[:, :3].T
         uvb = uvb[:, :2] / uvb[:, 2:3]
         uva = uv1[keep]
         ok = _in_image(uvb, Xb[:, 2], world.image_size)
@@ -93,6 +96,8 @@ def test_lidar_flow_matches_dis_flow():
         pred = uvb - uva
         epe = np.linalg.norm(flow[row, col] - pred, axis=1)
         epes.append(float(np.median(epe)))
-        print(f"frame {i}: {len(epe)} points, median EPE {np.median(epe):.3f} px, "
-              f"median |flow| {np.median(np.linalg.norm(pred, axis=1)):.2f} px")
+        print(
+            f"frame {i}: {len(epe)} points, median EPE {np.median(epe):.3f} px, "
+            f"median |flow| {np.median(np.linalg.norm(pred, axis=1)):.2f} px"
+        )
     assert max(epes) <= 1.0, epes

@@ -102,10 +102,10 @@ def test_resume_continues_epochs_optimizer_and_scheduler(tiny_run, tiny_cache_di
     step_first = first["optimizer_states"][0]["state"][0]["step"]
     step_resumed = resumed["optimizer_states"][0]["state"][0]["step"]
     assert float(step_resumed) == float(step_first) + 2  # AdamW moments carried on
-    sched = resumed["lr_schedulers"][0]
+    sched = resumed["egofusion_scheduler"]
     assert (
         sched["patience"] == 5
-        and sched["last_epoch"] == first["lr_schedulers"][0]["last_epoch"] + 1
+        and sched["last_epoch"] == first["egofusion_scheduler"]["last_epoch"] + 1
     )
 
 

@@ -15,9 +15,9 @@ val_fraction: 0.15
 # Any non-empty subset of [rgb, flow, depth].
 modalities: [rgb, flow, depth]
 batch_size: 12
-num_workers: 2
+num_workers: 0
 pin_memory: false
-persistent_workers: true
+persistent_workers: false
 flow_method: dis
 flow_preset: medium
 color_jitter: {brightness: 0.2, contrast: 0.2, saturation: 0.2}

@@ -84,7 +84,7 @@ def _resolve_ckpt(cfg: DictConfig, run_dir: Path) -> str | None:
 
 def _build_trainer(cfg: DictConfig, run_dir: Path, extra_callbacks: list | None = None):
     import lightning.pytorch as pl
-    from lightning.pytorch.callbacks import LearningRateMonitor, ModelCheckpoint, RichProgressBar
+    from lightning.pytorch.callbacks import ModelCheckpoint, RichProgressBar
 
     checkpoint = ModelCheckpoint(
         dirpath=run_dir / "checkpoints",
@@ -95,7 +95,7 @@ def _build_trainer(cfg: DictConfig, run_dir: Path, extra_callbacks: list | None 
         save_last=True,
         auto_insert_metric_name=False,
     )
-    callbacks = [checkpoint, LearningRateMonitor(logging_interval="epoch"), RichProgressBar()]
+    callbacks = [checkpoint, RichProgressBar()]
     callbacks += extra_callbacks or []
     logger = hydra.utils.instantiate(cfg.logger) if cfg.get("logger") else False
     trainer = hydra.utils.instantiate(

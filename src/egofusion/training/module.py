@@ -65,7 +65,9 @@ class EgomotionModule(pl.LightningModule):
         self.channels_last = channels_last
         self.config = dict(config) if config is not None else {}
         self._test_predictions: dict[str, dict[int, np.ndarray]] = defaultdict(dict)
-        self._epoch_losses: dict[str, list[float]] = defaultdict(list)
+        self._scheduler = None
+        self._pending_scheduler_state: dict[str, Any] | None = None
+        self._val_sum, self._val_count = 0.0, 0
         if channels_last:
             self.model = self.model.to(memory_format=torch.channels_last)
 
@@ -96,6 +98,9 @@ class EgomotionModule(pl.LightningModule):
                 "trainer.gradient_clip_val."
             )
         batch_size = batch["target"].shape[0]
+        if stage == "val":
+            self._val_sum += float(loss.detach()) * batch_size
+            self._val_count += batch_size
         on_step = stage == "train"
         self.log(
             f"{stage}/loss",
@@ -125,12 +130,8 @@ class EgomotionModule(pl.LightningModule):
 
     def on_train_epoch_end(self) -> None:
         metrics = self.trainer.callback_metrics
-        for stage in ("train", "val"):
-            key = "train/loss_epoch" if stage == "train" else "val/loss"
-            if key in metrics:
-                self._epoch_losses[stage].append(float(metrics[key]))
-        # Fig. 4.1: train and validation loss per epoch on shared axes (custom-scalar chart
-        # "loss/epoch" in TensorBoard's CUSTOM SCALARS tab, and the scalars below).
+        # Fig. 4.1: train and validation loss per epoch on shared axes (the "loss" chart of
+        # TensorBoard's CUSTOM SCALARS tab plots these two tags together).
         if "train/loss_epoch" in metrics:
             self.log("loss_epoch/train", metrics["train/loss_epoch"], on_epoch=True)
         if "val/loss" in metrics:
@@ -171,21 +172,38 @@ class EgomotionModule(pl.LightningModule):
     # ------------------------------------------------------------------ optimisation
     def configure_optimizers(self):
         optimizer = self.optimizer_factory(params=self.parameters())
-        if self.scheduler_factory is None:
-            return optimizer
-        scheduler = self.scheduler_factory(optimizer=optimizer)
-        return {
-            "optimizer": optimizer,
-            "lr_scheduler": {
-                "scheduler": scheduler,
-                "monitor": self.monitor,
-                "interval": "epoch",
-                "frequency": 1,
-            },
-        }
+        # The plateau scheduler is stepped here, at the end of each validation epoch, rather
+        # than by Lightning: Lightning steps epoch schedulers after the checkpoint of that epoch
+        # is written, so a resumed run would silently miss one scheduler step.
+        self._scheduler = None
+        if self.scheduler_factory is not None:
+            self._scheduler = self.scheduler_factory(optimizer=optimizer)
+            if self._pending_scheduler_state is not None:
+                self._scheduler.load_state_dict(self._pending_scheduler_state)
+                self._pending_scheduler_state = None
+        return optimizer
+
+    def on_validation_epoch_start(self) -> None:
+        self._val_sum, self._val_count = 0.0, 0
+
+    def on_validation_epoch_end(self) -> None:
+        if self.trainer.sanity_checking or self._val_count == 0:
+            return
+        val_loss = self._val_sum / self._val_count
+        if self._scheduler is not None:
+            self._scheduler.step(val_loss)
 
     def on_save_checkpoint(self, checkpoint: dict[str, Any]) -> None:
         checkpoint["egofusion_config"] = self.config
+        if getattr(self, "_scheduler", None) is not None:
+            checkpoint["egofusion_scheduler"] = self._scheduler.state_dict()
+
+    def on_load_checkpoint(self, checkpoint: dict[str, Any]) -> None:
+        state = checkpoint.get("egofusion_scheduler")
+        if state is not None and getattr(self, "_scheduler", None) is not None:
+            self._scheduler.load_state_dict(state)
+        else:
+            self._pending_scheduler_state = state
 
     @staticmethod
     def worst_value(direction: str = "minimize") -> float:

@@ -18,7 +18,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--preset", choices=sorted(PRESETS), default="default")
     ap.add_argument("--out", required=True, help="output folder (KITTI odometry layout)")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--sequences", default=None, help="e.g. 00-10 or 00,04,09 (default: the preset's)")
+    ap.add_argument(
+        "--sequences", default=None, help="e.g. 00-10 or 00,04,09 (default: the preset's)"
+    )
+    ap.add_argument("--workers", type=int, default=None, help="processes (default: up to 2)")
     ap.add_argument("--no-progress", action="store_true", help="no progress bar")
     args = ap.parse_args(argv)
     try:
@@ -26,7 +29,9 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as e:
         ap.error(str(e))
     t0 = time.perf_counter()
-    out = generate_world(args.out, args.preset, args.seed, seqs, progress=not args.no_progress)
+    out = generate_world(
+        args.out, args.preset, args.seed, seqs, progress=not args.no_progress, workers=args.workers
+    )
     print(f"wrote {out} in {time.perf_counter() - t0:.1f} s")
     return 0
 

@@ -47,7 +47,9 @@ class SynthPreset:
         try:
             return int(self.frames[seq_id])
         except KeyError:
-            raise KeyError(f"preset {self.name!r} has no frame count for sequence {seq_id}") from None
+            raise KeyError(
+                f"preset {self.name!r} has no frame count for sequence {seq_id}"
+            ) from None
 
 
 PRESETS: dict[str, SynthPreset] = {
@@ -88,4 +90,6 @@ def get_preset(preset: str | SynthPreset) -> SynthPreset:
     try:
         return PRESETS[preset]
     except KeyError:
-        raise KeyError(f"unknown synthetic preset {preset!r}; known: {', '.join(PRESETS)}") from None
+        raise KeyError(
+            f"unknown synthetic preset {preset!r}; known: {', '.join(PRESETS)}"
+        ) from None

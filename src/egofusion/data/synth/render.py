@@ -60,7 +60,9 @@ class _Target:
         self.normals = mesh.face_normals
         self.plane_d = np.einsum("ij,ij->i", self.triangles[:, 0], self.normals)
 
-    def cast(self, origins: np.ndarray, dirs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def cast(
+        self, origins: np.ndarray, dirs: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Distances ``(n,)`` (inf = miss), points ``(n, 3)`` and faces ``(n,)`` of first hits.
 
         ``dirs`` must be unit vectors. Embree (float32) finds the face; the hit itself is the
@@ -151,7 +153,15 @@ class SequenceRenderer:
             if target is None or not mask.any():
                 continue
             k = sel[mask]
-            a, r = shade_points(hits.point[k], hits.tri[k], target.attrs, target.triangles, up, self.octaves, need_rgb)
+            a, r = shade_points(
+                hits.point[k],
+                hits.tri[k],
+                target.attrs,
+                target.triangles,
+                up,
+                self.octaves,
+                need_rgb,
+            )
             refl[mask] = r
             if need_rgb:
                 albedo[mask] = a
@@ -169,7 +179,9 @@ class SequenceRenderer:
         return n
 
     # ----------------------------------------------------------------------------- sensors
-    def camera_origin_dirs(self, i: int, cam_dirs: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    def camera_origin_dirs(
+        self, i: int, cam_dirs: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
         """World origin ``(3,)`` (camera 2 centre) and world ray directions of frame ``i``."""
         T = self.T_w_cam0[i]
         d = self.cam_dirs if cam_dirs is None else cam_dirs

@@ -77,10 +77,14 @@ def calibration_for(seq_id: str, scale: float) -> Calibration:
     """Calibration of a sequence at an image scale (``S: scale`` in calib.txt)."""
     _, P = _KITTI_CAMS[_group(seq_id)]
     S = np.diag([scale, scale, 1.0])
-    return Calibration(P={k: S @ v for k, v in P.items()}, T_cam0_velo=T_CAM0_VELO.copy(), scale=scale)
+    return Calibration(
+        P={k: S @ v for k, v in P.items()}, T_cam0_velo=T_CAM0_VELO.copy(), scale=scale
+    )
 
 
-def camera_rays(calib: Calibration, image_size: tuple[int, int], supersample: int) -> tuple[np.ndarray, np.ndarray]:
+def camera_rays(
+    calib: Calibration, image_size: tuple[int, int], supersample: int
+) -> tuple[np.ndarray, np.ndarray]:
     """Unit ray directions in cam0 axes for every sub-pixel sample, and cam2's centre in cam0.
 
     Returns ``dirs (H * W * ss^2, 3)`` ordered (row, col, sub-sample) and ``c2 (3,)``. Pixel

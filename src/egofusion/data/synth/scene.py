@@ -121,7 +121,7 @@ class _MeshBuilder:
             at.material[8:10] = top_mat
             at.color[8:10] = top_color
         if facade is not None:
-            at.params[:8] = facade
+            at.params[:] = facade  # bottom faces too: they stay FACADE and need a style
             # Facade frames: the a-sides run along `left`, the b-sides along `f`.
             at.frame_o[0:2], at.frame_t[0:2] = V[0], left
             at.frame_o[2:4], at.frame_t[2:4] = V[4], left
@@ -154,7 +154,14 @@ def _car_template(color: np.ndarray) -> tuple[np.ndarray, np.ndarray, FaceAttrib
     ]  # fmt: skip
     for a in (-1.35, 1.35):
         for b in (-0.78, 0.78):
-            parts.append((_box_local(a - 0.32, a + 0.32, b - 0.13, b + 0.13, 0.0, 0.62), Material.TYRE, _COLORS[Material.TYRE], None))
+            parts.append(
+                (
+                    _box_local(a - 0.32, a + 0.32, b - 0.13, b + 0.13, 0.0, 0.62),
+                    Material.TYRE,
+                    _COLORS[Material.TYRE],
+                    None,
+                )
+            )
     V, F, A = [], [], []
     for k, (loc, mat, col, top) in enumerate(parts):
         at = FaceAttributes.empty(12, mat, col)
@@ -178,7 +185,11 @@ class _Corridor:
         self.code = np.zeros(self.shape, np.int8)
         s = np.arange(traj.road_s[0], traj.road_s[-1], 0.25)
         P, _, left, _ = _frames_at(traj, s)
-        for code, (d0, d1) in ((_CORRIDOR, _CORR_BAND), (_CARRIAGEWAY, _ROAD_BAND), (_LANES, _LANE_BAND)):
+        for code, (d0, d1) in (
+            (_CORRIDOR, _CORR_BAND),
+            (_CARRIAGEWAY, _ROAD_BAND),
+            (_LANES, _LANE_BAND),
+        ):
             d = np.arange(d0, d1 + 1e-9, 0.25)
             x = P[:, None, 0] + left[:, None, 0] * d
             z = P[:, None, 2] + left[:, None, 2] * d
@@ -221,7 +232,12 @@ class MovingCars:
         s_lo, s_hi = self.traj.road_s[0] + 3.0, self.traj.road_s[-1] - 3.0
         s = self.s0 + self.v * t
         keep = (s > s_lo) & (s < s_hi) & (np.abs(s - s_ego) < radius)
-        ss, dd, back, cols = list(s[keep]), [ONCOMING_D] * int(keep.sum()), list(self.v[keep] < 0), list(self.colors[keep])
+        ss, dd, back, cols = (
+            list(s[keep]),
+            [ONCOMING_D] * int(keep.sum()),
+            list(self.v[keep] < 0),
+            list(self.colors[keep]),
+        )
         if self.lead:
             g0, g1, per = self.lead_gap
             sl = s_ego + g0 + g1 * np.sin(2 * np.pi * t / per)
@@ -239,7 +255,9 @@ class MovingCars:
         return b.build(self.traj.G_w_raw)
 
 
-def build_scene(traj: Trajectory, seed: int = 0, detail: float = 1.0) -> tuple[StaticScene, MovingCars]:
+def build_scene(
+    traj: Trajectory, seed: int = 0, detail: float = 1.0
+) -> tuple[StaticScene, MovingCars]:
     """Static scene and moving cars for a trajectory; random stream ``(seed, seq, 1)``."""
     rng = np.random.default_rng((seed, int(traj.seq_id), 1))
     b = _MeshBuilder()
@@ -249,11 +267,17 @@ def build_scene(traj: Trajectory, seed: int = 0, detail: float = 1.0) -> tuple[S
 
     # Road strip.
     nc = len(_CROSS)
-    V = P[:, None, :] + left[:, None, :] * _CROSS[None, :, 0:1] + u[:, None, :] * _CROSS[None, :, 1:2]
+    V = (
+        P[:, None, :]
+        + left[:, None, :] * _CROSS[None, :, 0:1]
+        + u[:, None, :] * _CROSS[None, :, 1:2]
+    )
     sd = np.stack(np.broadcast_arrays(s[:, None], _CROSS[None, :, 0]), axis=-1)  # (M, nc, 2)
     i, j = np.meshgrid(np.arange(M - 1), np.arange(nc - 1), indexing="ij")
     v00, v10, v01, v11 = i * nc + j, (i + 1) * nc + j, i * nc + j + 1, (i + 1) * nc + j + 1
-    faces = np.concatenate([np.stack([v00, v10, v11], -1).reshape(-1, 3), np.stack([v00, v11, v01], -1).reshape(-1, 3)])
+    faces = np.concatenate(
+        [np.stack([v00, v10, v11], -1).reshape(-1, 3), np.stack([v00, v11, v01], -1).reshape(-1, 3)]
+    )
     band = np.concatenate([j.ravel(), j.ravel()])
     at = FaceAttributes.empty(len(faces), Material.ASPHALT, _COLORS[Material.ASPHALT])
     for k, m in enumerate(_BANDS):
@@ -273,7 +297,9 @@ def build_scene(traj: Trajectory, seed: int = 0, detail: float = 1.0) -> tuple[S
     nx, nz = X.shape
     i, j = np.meshgrid(np.arange(nx - 1), np.arange(nz - 1), indexing="ij")
     a00, a10, a01, a11 = i * nz + j, (i + 1) * nz + j, i * nz + j + 1, (i + 1) * nz + j + 1
-    gf = np.concatenate([np.stack([a00, a10, a11], -1).reshape(-1, 3), np.stack([a00, a11, a01], -1).reshape(-1, 3)])
+    gf = np.concatenate(
+        [np.stack([a00, a10, a11], -1).reshape(-1, 3), np.stack([a00, a11, a01], -1).reshape(-1, 3)]
+    )
     keep = dist[gf].min(1) < 110
     gf = gf[keep]
     b.add(GV, gf, FaceAttributes.empty(len(gf), Material.GRASS, _COLORS[Material.GRASS]))
@@ -296,10 +322,20 @@ def build_scene(traj: Trajectory, seed: int = 0, detail: float = 1.0) -> tuple[S
             Pc, fc, lc, uc = (x[0] for x in _frames_at(traj, np.array([sc])))
             dc = side * (edge + setback + depth / 2)
             loc = _box_local(-L / 2, L / 2, dc - depth / 2, dc + depth / 2, -0.6, height)
-            if corridor.worst(_footprint(Pc, fc, lc, -L / 2, L / 2, dc - depth / 2, dc + depth / 2)) > 0:
+            if (
+                corridor.worst(
+                    _footprint(Pc, fc, lc, -L / 2, L / 2, dc - depth / 2, dc + depth / 2)
+                )
+                > 0
+            ):
                 continue
             col = _FACADE_PALETTE[rng.integers(len(_FACADE_PALETTE))] * rng.uniform(0.85, 1.1)
-            style = (rng.uniform(2.2, 3.6), rng.uniform(2.8, 3.4), rng.uniform(0.45, 0.65), float(rng.random() < 0.5))
+            style = (
+                rng.uniform(2.2, 3.6),
+                rng.uniform(2.8, 3.4),
+                rng.uniform(0.45, 0.65),
+                float(rng.random() < 0.5),
+            )
             roof = np.array([0.32, 0.24, 0.2]) if rng.random() < 0.5 else np.array([0.3, 0.3, 0.32])
             b.add_box(Pc, fc, lc, uc, loc, Material.FACADE, col, Material.ROOF, roof, facade=style)
         # Trees and poles on the sidewalk.
@@ -312,7 +348,15 @@ def build_scene(traj: Trajectory, seed: int = 0, detail: float = 1.0) -> tuple[S
             if corridor.worst(base[None]) > _CORRIDOR:
                 continue
             th = rng.uniform(1.8, 3.0)
-            b.add_box(base, fc, lc, uc, _box_local(-0.15, 0.15, -0.15, 0.15, 0.0, th + 0.5), Material.TRUNK, _COLORS[Material.TRUNK])
+            b.add_box(
+                base,
+                fc,
+                lc,
+                uc,
+                _box_local(-0.15, 0.15, -0.15, 0.15, 0.0, th + 0.5),
+                Material.TRUNK,
+                _COLORS[Material.TRUNK],
+            )
             r = rng.uniform(1.4, 2.6)
             ico = trimesh.creation.icosphere(subdivisions=1)
             cv = ico.vertices * r * rng.uniform(0.8, 1.2, (len(ico.vertices), 1))
@@ -320,7 +364,9 @@ def build_scene(traj: Trajectory, seed: int = 0, detail: float = 1.0) -> tuple[S
             centre = base + uc * (th + 0.6 * r)
             cvw = centre + cv[:, :1] * fc + cv[:, 1:2] * lc + cv[:, 2:3] * uc
             green = np.array([0.16, 0.36, 0.12]) * rng.uniform(0.7, 1.2, 3)
-            b.add(cvw, ico.faces.copy(), FaceAttributes.empty(len(ico.faces), Material.FOLIAGE, green))
+            b.add(
+                cvw, ico.faces.copy(), FaceAttributes.empty(len(ico.faces), Material.FOLIAGE, green)
+            )
         d_pole = side * (edge - 2.0) if side > 0 else -(edge - 2.1)
         cur = s[0] + rng.uniform(0, 30)
         while cur < s[-1]:
@@ -330,8 +376,24 @@ def build_scene(traj: Trajectory, seed: int = 0, detail: float = 1.0) -> tuple[S
             if corridor.worst(base[None]) > _CORRIDOR:
                 continue
             hgt = rng.uniform(6, 8)
-            b.add_box(base, fc, lc, uc, _box_local(-0.09, 0.09, -0.09, 0.09, 0.0, hgt), Material.POLE, _COLORS[Material.POLE])
-            b.add_box(base, fc, lc, uc, _box_local(-0.1, 0.1, -side * 1.6, 0.0, hgt - 0.25, hgt), Material.POLE, _COLORS[Material.POLE])
+            b.add_box(
+                base,
+                fc,
+                lc,
+                uc,
+                _box_local(-0.09, 0.09, -0.09, 0.09, 0.0, hgt),
+                Material.POLE,
+                _COLORS[Material.POLE],
+            )
+            b.add_box(
+                base,
+                fc,
+                lc,
+                uc,
+                _box_local(-0.1, 0.1, -side * 1.6, 0.0, hgt - 0.25, hgt),
+                Material.POLE,
+                _COLORS[Material.POLE],
+            )
         # Parked cars in the parking strips.
         d_park = 6.4 if side > 0 else -2.9
         occupancy = rng.uniform(0.2, 0.6)
@@ -347,7 +409,9 @@ def build_scene(traj: Trajectory, seed: int = 0, detail: float = 1.0) -> tuple[S
             base = Pc + d_park * lc
             if corridor.worst(_footprint(base, fr, lr, -2.2, 2.2, -0.9, 0.9, n=3)) > _CARRIAGEWAY:
                 continue
-            V, F, A = _car_template(_CAR_PALETTE[rng.integers(len(_CAR_PALETTE))] * rng.uniform(0.8, 1.1))
+            V, F, A = _car_template(
+                _CAR_PALETTE[rng.integers(len(_CAR_PALETTE))] * rng.uniform(0.8, 1.1)
+            )
             b.add(base + V[:, :1] * fr + V[:, 1:2] * lr + V[:, 2:3] * uc, F, A)
 
     mesh, attrs = b.build(traj.G_w_raw)

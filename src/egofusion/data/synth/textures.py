@@ -181,7 +181,9 @@ def shade_points(
     need_sd = road | side
     if need_sd.any():
         sdv = np.zeros((n, 2))
-        sdv[need_sd] = _barycentric_sd(points[need_sd], triangles[tri_idx[need_sd]], attrs.sd[tri_idx[need_sd]])
+        sdv[need_sd] = _barycentric_sd(
+            points[need_sd], triangles[tri_idx[need_sd]], attrs.sd[tri_idx[need_sd]]
+        )
         paint[road] = _lane_paint(sdv[road, 0], sdv[road, 1])
         refl[paint] = PAINT_REFLECTANCE
     fac = mat == Material.FACADE
@@ -196,7 +198,12 @@ def shade_points(
         sp, fh, frac = attrs.params[f, 0], attrs.params[f, 1], attrs.params[f, 2]
         cu = np.mod(u, sp) / sp
         cv = np.mod(v, fh) / fh
-        window[fac] = (np.abs(cu - 0.5) < 0.5 * frac) & (cv > 0.3) & (cv < 0.3 + 0.55 * frac + 0.15) & (v > 0.8)
+        window[fac] = (
+            (np.abs(cu - 0.5) < 0.5 * frac)
+            & (cv > 0.3)
+            & (cv < 0.3 + 0.55 * frac + 0.15)
+            & (v > 0.8)
+        )
         refl[window] = WINDOW_REFLECTANCE
     refl = np.clip(refl, 0.0, 1.0)
     if not need_rgb:
@@ -218,7 +225,9 @@ def shade_points(
         row = np.floor(v / 0.3)
         col = np.floor(u / 0.6 + 0.5 * np.mod(row, 2))
         mortar = (np.mod(v, 0.3) < 0.035) | (np.mod(u / 0.6 + 0.5 * np.mod(row, 2), 1.0) < 0.06)
-        tone = 0.8 + 0.4 * _hash01(row.astype(np.int64), col.astype(np.int64), np.zeros_like(row, np.int64), 3)
+        tone = 0.8 + 0.4 * _hash01(
+            row.astype(np.int64), col.astype(np.int64), np.zeros_like(row, np.int64), 3
+        )
         mult = np.where(blocks, np.where(mortar, 0.55, tone), 1.0)
         albedo[fac] *= mult[:, None]
         w = window[fac]

@@ -98,7 +98,10 @@ class Trajectory:
         """Interpolate the road at arc lengths ``s (K,)``: ``xz (K, 2)``, heading, h, slope."""
         s = np.asarray(s, dtype=np.float64)
         xz = np.stack(
-            [np.interp(s, self.road_s, self.road_xz[:, 0]), np.interp(s, self.road_s, self.road_xz[:, 1])],
+            [
+                np.interp(s, self.road_s, self.road_xz[:, 0]),
+                np.interp(s, self.road_s, self.road_xz[:, 1]),
+            ],
             axis=-1,
         )
         heading = np.interp(s, self.road_s, self.road_heading)
@@ -147,7 +150,9 @@ def _turn_schedule(
     return turns
 
 
-def _smooth_noise(t: np.ndarray, rng: np.random.Generator, periods: tuple[float, ...]) -> np.ndarray:
+def _smooth_noise(
+    t: np.ndarray, rng: np.random.Generator, periods: tuple[float, ...]
+) -> np.ndarray:
     """Sum of unit sinusoids with random phases and periods near ``periods`` (s); ~[-1, 1]."""
     out = np.zeros_like(t)
     for p in periods:
@@ -165,7 +170,9 @@ def generate_trajectory(seq_id: str, n_frames: int, seed: int = 0) -> Trajectory
         raise ValueError(f"a sequence needs at least 2 frames, got {n_frames}")
     prof = MOTION_PROFILES.get(seq_id)
     if prof is None:
-        raise KeyError(f"no motion profile for sequence {seq_id!r}; known: {', '.join(MOTION_PROFILES)}")
+        raise KeyError(
+            f"no motion profile for sequence {seq_id!r}; known: {', '.join(MOTION_PROFILES)}"
+        )
     rng = np.random.default_rng((seed, int(seq_id), 0))
     t_frames = n_frames * FRAME_DT
     duration = t_frames + ROAD_AHEAD / 5.0  # enough time to drive ROAD_AHEAD past the end
@@ -182,7 +189,9 @@ def generate_trajectory(seq_id: str, n_frames: int, seed: int = 0) -> Trajectory
         down = 1.0 - _raised_cosine((t - t0 - ramp - plateau) / ramp)
         omega += om * up * down
         # Brake over 2.5 s before the corner, accelerate out over 2 s after it.
-        w = _raised_cosine((t - t0 + 2.5) / 2.5) * (1.0 - _raised_cosine((t - t0 - 2 * ramp - plateau) / 2.0))
+        w = _raised_cosine((t - t0 + 2.5) / 2.5) * (
+            1.0 - _raised_cosine((t - t0 - 2 * ramp - plateau) / 2.0)
+        )
         take = w > slow
         slow[take] = w[take]
         corner[take] = v_corner

@@ -27,6 +27,7 @@ from egofusion.data.kitti import (
     write_times,
     write_velodyne,
 )
+from egofusion.data.synth.presets import PRESETS as PRESETS_BY_NAME
 from egofusion.data.synth.presets import SynthPreset, get_preset
 from egofusion.data.synth.render import SequenceRenderer
 from egofusion.data.synth.rig import calibration_for, image_size_for
@@ -121,7 +122,9 @@ def _manifest(p: SynthPreset, seed: int, seqs: list[str]) -> dict:
     }
 
 
-def is_complete(out_dir: str | Path, preset: str | SynthPreset, seed: int, sequences: list[str] | None = None) -> bool:
+def is_complete(
+    out_dir: str | Path, preset: str | SynthPreset, seed: int, sequences: list[str] | None = None
+) -> bool:
     """True if ``out_dir`` holds a finished world of this preset, seed and sequences."""
     p = get_preset(preset)
     seqs = parse_sequences(sequences) or list(p.sequences)
@@ -159,11 +162,14 @@ def generate_world(
     seed: int = 0,
     sequences: list[str] | str | None = None,
     progress: bool = True,
+    workers: int | None = None,
 ) -> Path:
     """Render and write a synthetic KITTI world into ``out_dir`` (replaced atomically); returns it.
 
     ``sequences`` defaults to the preset's (ranges like "00-10" are accepted). Deterministic in
-    ``seed``: the random streams are seeded from ``(seed, sequence, stage)``.
+    ``seed``: the random streams are seeded from ``(seed, sequence, stage)``, so the bytes do
+    not depend on ``workers`` (processes, one sequence each; default: up to 2 for worlds of
+    more than 200 frames, where the start-up of a process pays off).
     """
     p = get_preset(preset)
     seqs = parse_sequences(sequences) or list(p.sequences)
@@ -173,17 +179,19 @@ def generate_world(
     tmp = out_dir.parent / f".{out_dir.name}.tmp-{os.getpid()}-{uuid.uuid4().hex[:8]}"
     tmp.mkdir()
     total = sum(p.n_frames(s) for s in seqs)
+    if workers is None:
+        workers = min(2, os.cpu_count() or 1, len(seqs)) if total > 200 else 1
     try:
+        t_start = time.perf_counter()
         with _progress(progress, total, f"synth {p.name} seed {seed}") as advance:
-            timings = {}
-            for seq in seqs:
-                t0 = time.perf_counter()
-                world = build_sequence(seq, p, seed)
-                _write_sequence(world, tmp, advance)
-                timings[seq] = time.perf_counter() - t0
-        manifest = _manifest(p, seed, seqs)
+            if workers <= 1:
+                timings = {s: _generate_sequence(s, p, seed, tmp, advance) for s in seqs}
+            else:
+                timings = _generate_parallel(seqs, p, seed, tmp, advance, workers)
+        timings["total_s"] = time.perf_counter() - t_start
+        timings["s_per_frame"] = timings["total_s"] / max(total, 1)
         (tmp / "synth_timings.json").write_text(json.dumps(timings, indent=1))
-        (tmp / MANIFEST).write_text(json.dumps(manifest, indent=1))  # last: marks completion
+        (tmp / MANIFEST).write_text(json.dumps(_manifest(p, seed, seqs), indent=1))  # last
         if out_dir.exists():
             trash = out_dir.parent / f".{out_dir.name}.old-{os.getpid()}-{uuid.uuid4().hex[:8]}"
             os.rename(out_dir, trash)
@@ -195,7 +203,48 @@ def generate_world(
     return out_dir
 
 
+def _generate_sequence(seq: str, p: SynthPreset, seed: int, root: Path, advance) -> float:
+    t0 = time.perf_counter()
+    _write_sequence(build_sequence(seq, p, seed), root, advance)
+    return time.perf_counter() - t0
+
+
+def _worker(seq: str, preset: str | SynthPreset, seed: int, root: str, queue) -> float:
+    return _generate_sequence(seq, get_preset(preset), seed, Path(root), lambda: queue.put(1))
+
+
+def _generate_parallel(seqs, p: SynthPreset, seed: int, root: Path, advance, workers: int) -> dict:
+    """One sequence per task in ``workers`` spawned processes; frame ticks come back by queue."""
+    import multiprocessing as mp
+    import queue as queue_mod
+    from concurrent.futures import ProcessPoolExecutor
+
+    ctx = mp.get_context("spawn")  # safe even if the caller has threads (torch, rich)
+    preset_arg = p.name if PRESETS_BY_NAME.get(p.name) is p else p
+    # Longest sequences first, so the two processes finish at about the same time.
+    order = sorted(seqs, key=p.n_frames, reverse=True)
+    with ctx.Manager() as manager, ProcessPoolExecutor(workers, mp_context=ctx) as pool:
+        q = manager.Queue()
+        futures = {s: pool.submit(_worker, s, preset_arg, seed, str(root), q) for s in order}
+        pending = set(futures.values())
+        while pending:
+            try:
+                q.get(timeout=0.2)
+                advance()
+            except queue_mod.Empty:
+                pass
+            pending = {f for f in pending if not f.done()}
+        while True:
+            try:
+                q.get_nowait()
+                advance()
+            except queue_mod.Empty:
+                break
+        return {s: futures[s].result() for s in seqs}
+
+
 def _write_sequence(world: SequenceWorld, root: Path, advance) -> None:
+    """Write one sequence's calib, times, poses, images and (unless 03) scans under ``root``."""
     seq_dir = root / "sequences" / world.seq_id
     (seq_dir / "image_2").mkdir(parents=True)
     if world.has_velodyne:
@@ -221,7 +270,13 @@ class _progress:
     def __enter__(self):
         if not self.enabled:
             return lambda: None
-        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+        from rich.progress import (
+            BarColumn,
+            MofNCompleteColumn,
+            Progress,
+            TextColumn,
+            TimeRemainingColumn,
+        )
 
         self._bar = Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
                              TimeRemainingColumn(), transient=False)  # fmt: skip
@@ -240,10 +295,16 @@ def world_dir(cache_dir: str | Path, preset: str | SynthPreset = "default", seed
     return Path(cache_dir) / "synthetic" / f"{get_preset(preset).name}-seed{int(seed)}"
 
 
-def ensure_world(cache_dir: str | Path, preset: str | SynthPreset = "default", seed: int = 0, progress: bool = True) -> Path:
+def ensure_world(
+    cache_dir: str | Path,
+    preset: str | SynthPreset = "default",
+    seed: int = 0,
+    progress: bool = True,
+    workers: int | None = None,
+) -> Path:
     """Path of a complete world of ``preset`` and ``seed`` under ``cache_dir``; generates it if
     missing, incomplete (no or a different manifest, e.g. after a killed run) or outdated."""
     out = world_dir(cache_dir, preset, seed)
     if not is_complete(out, preset, seed):
-        generate_world(out, preset, seed, progress=progress)
+        generate_world(out, preset, seed, progress=progress, workers=workers)
     return out

@@ -1,0 +1,279 @@
+"""egofusion-report over fake run folders written here: Hydra's YAML, metrics.json, real
+TensorBoard events (torch's SummaryWriter) and robustness.csv, in the layout train.py writes."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+import yaml
+
+from egofusion import report
+from egofusion.metrics.odometry import METRIC_KEYS
+
+# conf/config.yaml: hydra.job.config.override_dirname.exclude_keys
+EXCLUDE_KEYS = [
+    "data.root",
+    "ckpt_path",
+    "resume",
+    "hparams_search",
+    "experiment",
+    "trainer.max_epochs",
+]
+OPTIMIZERS = {"adamw": "torch.optim.AdamW", "sgd": "torch.optim.SGD"}
+# fusion mean rpe_trans per (optimizer, seed); sgd seed 2 is the killed run
+RPE = {("adamw", 1): 0.10, ("adamw", 2): 0.20, ("sgd", 1): 0.50}
+T_REL = {("adamw", 1): 2.0, ("adamw", 2): 4.0, ("sgd", 1): 9.0}
+VAL = {
+    ("adamw", 1): [1.0, 0.5, 0.6],
+    ("adamw", 2): [0.9, 0.3, 0.4],
+    ("sgd", 1): [1.2, 1.0, 0.8],
+    ("sgd", 2): [1.3, 1.1],  # killed during epoch 3
+}
+
+
+def _metrics(rpe: float, t_rel: float) -> dict:
+    def block(scale: float) -> dict:
+        seqs = {
+            "09": {k: scale * (1.0 if k != "t_rel" else t_rel) * 0.5 for k in METRIC_KEYS},
+            "10": {k: scale * (1.0 if k != "t_rel" else t_rel) * 1.5 for k in METRIC_KEYS},
+        }
+        seqs["09"]["rpe_trans"], seqs["10"]["rpe_trans"] = scale * rpe * 0.5, scale * rpe * 1.5
+        seqs["mean"] = {k: (seqs["09"][k] + seqs["10"][k]) / 2 for k in METRIC_KEYS}
+        return seqs
+
+    out = {"fusion": block(1.0), "mean_motion": block(3.0), "kiss_icp": block(0.1)}
+    out["kiss_icp"]["10"]["ate"] = None  # NaN is written as null
+    return out
+
+
+def make_run(
+    run_dir: Path,
+    overrides: list[str],
+    *,
+    choices: dict | None = None,
+    config: dict | None = None,
+    metrics: dict | None = None,
+    val: list[float] | None = None,
+    train: list[float] | None = None,
+) -> Path:
+    """A run folder as train.py leaves it (metrics=None: killed before the test stage)."""
+    from torch.utils.tensorboard import SummaryWriter
+
+    (run_dir / ".hydra").mkdir(parents=True)
+    (run_dir / ".hydra" / "overrides.yaml").write_text(yaml.safe_dump(overrides))
+    hydra_yaml = {
+        "hydra": {
+            "runtime": {"choices": choices or {}},
+            "job": {"config": {"override_dirname": {"exclude_keys": EXCLUDE_KEYS}}},
+        }
+    }
+    (run_dir / ".hydra" / "hydra.yaml").write_text(yaml.safe_dump(hydra_yaml))
+    (run_dir / "config_resolved.yaml").write_text(yaml.safe_dump(config or {}))
+    if metrics is not None:
+        (run_dir / "metrics.json").write_text(json.dumps(metrics))
+    if val is not None:
+        writer = SummaryWriter(log_dir=str(run_dir / "tensorboard"))
+        for epoch, v in enumerate(val):
+            step = 10 * (epoch + 1) - 1  # Lightning logs epoch scalars at the global step
+            t = (train or [x + 0.1 for x in val])[epoch]
+            writer.add_scalar("train/loss_epoch", t, step)
+            writer.add_scalar("loss_epoch/train", t, step)
+            writer.add_scalar("val/loss", v, step)
+            writer.add_scalar("train/loss_step", t + 0.05, step)
+        writer.close()
+        (run_dir / "checkpoints").mkdir()
+        (run_dir / "checkpoints" / "last.ckpt").write_bytes(b"")
+    return run_dir
+
+
+@pytest.fixture(scope="module")
+def multirun(tmp_path_factory) -> Path:
+    """optimizer in {adamw, sgd} x seed in {1, 2}; `optimizer=sgd,seed=2` has no metrics.json.
+    data.batch_size is 4 for seed 1 and 8 for seed 2 (only in the resolved config)."""
+    root = tmp_path_factory.mktemp("multirun") / "2024-01-01" / "12-00-00"
+    for opt in OPTIMIZERS:
+        for seed in (1, 2):
+            key = (opt, seed)
+            config = {
+                "seed": seed,
+                "optimizer": {"_target_": OPTIMIZERS[opt], "lr": 1e-3},
+                "data": {"batch_size": 4 * seed, "modalities": ["rgb", "flow"]},
+            }
+            make_run(
+                root / f"optimizer={opt},seed={seed}",
+                [f"optimizer={opt}", f"seed={seed}", "trainer.max_epochs=3"],
+                choices={"optimizer": opt, "fusion": "intermediate"},
+                config=config,
+                metrics=_metrics(RPE[key], T_REL[key]) if key in RPE else None,
+                val=VAL[key],
+            )
+    (root / "multirun.yaml").write_text("hydra: {}\n")
+    return root
+
+
+def _csv(path: Path) -> pd.DataFrame:
+    return pd.read_csv(path, dtype={"seeds": str})
+
+
+def test_report_over_half_finished_multirun(multirun, capsys):
+    assert report.main([str(multirun)]) == 0
+    md, csv = multirun / "report.md", multirun / "report.csv"
+    assert md.is_file() and csv.is_file()
+
+    df = _csv(csv)
+    assert list(df.columns) == ["group", "optimizer", *report.SUMMARY_COLUMNS]
+    assert list(df["optimizer"]) == ["adamw", "sgd"]  # one row per configuration, seeds pooled
+    adamw, sgd = df.iloc[0], df.iloc[1]
+    assert adamw["n_seeds"] == 2 and adamw["seeds"] == "1,2" and adamw["n_incomplete"] == 0
+    assert sgd["n_seeds"] == 1 and sgd["n_incomplete"] == 1 and sgd["model"] == "fusion"
+
+    # mean ± std (sample std) over seeds
+    assert adamw["rpe_trans_mean"] == pytest.approx(0.15)
+    assert adamw["rpe_trans_std"] == pytest.approx(np.std([0.10, 0.20], ddof=1))
+    assert adamw["t_rel_mean"] == pytest.approx(3.0)
+    assert adamw["t_rel_std"] == pytest.approx(math.sqrt(2.0))
+    assert adamw["val_loss_best_mean"] == pytest.approx((0.5 + 0.3) / 2)
+    assert adamw["val_loss_final_mean"] == pytest.approx((0.6 + 0.4) / 2)
+    assert adamw["train_loss_final_mean"] == pytest.approx((0.7 + 0.5) / 2)
+    assert adamw["mean_motion_rpe_trans_mean"] == pytest.approx(3.0 * 0.15)
+    assert adamw["kiss_icp_rpe_trans_std"] == pytest.approx(0.1 * np.std([0.1, 0.2], ddof=1))
+    assert sgd["rpe_trans_mean"] == pytest.approx(0.5)
+    assert math.isnan(sgd["rpe_trans_std"])  # one seed: no std
+    assert sgd["val_loss_best_mean"] == pytest.approx(0.8)  # the killed run is not averaged in
+    assert sgd["epochs_mean"] == 3
+
+    text = md.read_text()
+    assert text.startswith("# egofusion report")
+    assert str(multirun.resolve()) in text
+    assert "4 runs: 3 complete, 1 incomplete" in text
+    assert "Varied parameters: `optimizer` (adamw, sgd)" in text  # seed and max_epochs are not
+    assert "`optimizer=sgd,seed=2`" in text and report.INCOMPLETE_REASON in text
+    incomplete_row = next(line for line in text.splitlines() if "optimizer=sgd,seed=2" in line)
+    assert "| 2 |" in incomplete_row  # epochs completed, from the events
+    assert "0.15 ± 0.07071" in text  # summary cell of adamw rpe_trans
+    assert "### optimizer=adamw (n=2)" in text  # per-sequence table per group
+    assert "| fusion | 09 |" in text and "| kiss_icp | mean |" in text
+
+    plots = multirun / "report_plots"
+    for name in ("loss_curves.png", "test_metrics.png"):
+        assert (plots / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+        assert f"](report_plots/{name})" in text
+    assert not list(plots.glob(".*.tmp"))  # atomic writes leave no temporaries
+    assert "3 complete, 1 incomplete" in capsys.readouterr().out
+
+
+def test_group_by_a_resolved_config_key(multirun, tmp_path):
+    out = tmp_path / "report"
+    assert report.main([str(multirun), "--group-by", "data.batch_size", "--out", str(out)]) == 0
+    df = _csv(out / "report.csv")
+    assert list(df["data.batch_size"]) == [4, 8]
+    # batch 4 = seed 1 of both optimizers, batch 8 = adamw seed 2 (sgd seed 2 is incomplete)
+    assert list(df["n_seeds"]) == [2, 1]
+    assert df.iloc[0]["rpe_trans_mean"] == pytest.approx((0.10 + 0.50) / 2)
+    assert df.iloc[1]["rpe_trans_mean"] == pytest.approx(0.20)
+    assert "Grouped by (--group-by): `data.batch_size` (4, 8)" in (out / "report.md").read_text()
+    assert (out / "report_plots" / "loss_curves.png").is_file()
+
+
+def test_two_varied_keys_get_a_figure_each(tmp_path):
+    for opt in OPTIMIZERS:
+        for lr in ("0.1", "0.01"):
+            make_run(
+                tmp_path / f"lr={lr},optimizer={opt}",
+                [f"optimizer={opt}", f"optimizer.lr={lr}"],
+                metrics=_metrics(0.1, 1.0),
+                val=[1.0, 0.5],
+            )
+    rep = report.write_report(tmp_path)
+    assert rep.keys == ["optimizer", "optimizer.lr"]
+    assert list(rep.summary["group"]) == [
+        "optimizer=adamw,optimizer.lr=0.01",
+        "optimizer=adamw,optimizer.lr=0.1",
+        "optimizer=sgd,optimizer.lr=0.01",
+        "optimizer=sgd,optimizer.lr=0.1",
+    ]
+    for name in ("loss_curves_optimizer.png", "loss_curves_optimizer.lr.png"):
+        assert (tmp_path / "report_plots" / name).is_file()
+
+
+def test_missing_override_falls_back_to_hydra_choice(tmp_path):
+    """Single runs in outputs/: one overrides the optimizer, the other ran the default."""
+    make_run(tmp_path / "a", [], choices={"optimizer": "adamw"}, metrics=_metrics(0.1, 1.0))
+    make_run(
+        tmp_path / "b", ["optimizer=sgd"], choices={"optimizer": "sgd"}, metrics=_metrics(0.3, 1.0)
+    )
+    runs = report.collect_runs(tmp_path)
+    assert report.varied_keys(runs) == ["optimizer"]
+    assert [r.value("optimizer") for r in runs] == ["adamw", "sgd"]
+
+
+def test_one_configuration_many_seeds(tmp_path):
+    for seed in (1, 2, 3):
+        # keys Hydra keeps out of the job folder name (a checkpoint path) are not parameters
+        overrides = [f"seed={seed}", f"ckpt_path=/runs/{seed}/best.ckpt"]
+        make_run(tmp_path / f"seed={seed}", overrides, metrics=_metrics(0.1 * seed, 1.0))
+    rep = report.write_report(tmp_path)
+    assert rep.keys == [] and len(rep.summary) == 1
+    assert rep.summary.iloc[0]["rpe_trans_mean"] == pytest.approx(0.2)
+    assert rep.summary.iloc[0]["rpe_trans_std"] == pytest.approx(0.1)
+    assert "Varied parameters: none" in rep.markdown.read_text()
+    assert not rep.figures.get("Loss curves per group (train solid, val dashed)")  # no events
+
+
+def test_robustness_tables_are_aggregated(tmp_path):
+    for seed, noise in ((1, 0.2), (2, 0.4)):
+        run = make_run(tmp_path / f"seed={seed}", [f"seed={seed}"], metrics=_metrics(0.1, 1.0))
+        rows = [
+            {"degradation": "clean", "sequence": "09", "RPE (m)": 0.1, "Δ RPE (m)": 0.0},
+            {"degradation": "noise", "sequence": "09", "RPE (m)": 0.1 + noise, "Δ RPE (m)": noise},
+        ]
+        pd.DataFrame(rows).to_csv(run / "robustness.csv", index=False)
+        # a robustness pass writes its own metrics.json below the run: not a run of its own
+        make_run(run / "noise", [], metrics=_metrics(9.0, 9.0))
+    rep = report.write_report(tmp_path)
+    assert len(rep.runs) == 2
+    table = report.robustness_summary(rep.runs)
+    assert list(table.index) == [("clean", "09"), ("noise", "09")]
+    assert table.loc[("noise", "09"), "Δ RPE (m) mean"] == pytest.approx(0.3)
+    assert table.loc[("noise", "09"), "n"] == 2
+    text = rep.markdown.read_text()
+    assert "## Robustness" in text and "| noise | 09 | 2 |" in text
+
+
+def test_resumed_run_keeps_the_last_value_per_step():
+    events = [(1.0, 9, 1.0), (2.0, 19, 0.8), (3.0, 19, 0.7), (4.0, 29, 0.6)]
+    steps, values = report._merge_steps(events)
+    np.testing.assert_array_equal(steps, [9, 19, 29])
+    np.testing.assert_allclose(values, [1.0, 0.7, 0.6])
+
+
+def test_lightning_epoch_scalar_places_a_resumed_run(tmp_path):
+    """A run resumed from epoch 2 into a new folder logs only epochs 3 and 4."""
+    from torch.utils.tensorboard import SummaryWriter
+
+    run = make_run(tmp_path / "resumed", ["ckpt_path=x/last.ckpt"], metrics=_metrics(0.1, 1.0))
+    writer = SummaryWriter(log_dir=str(run / "tensorboard"))
+    for epoch, step in ((2, 29), (3, 39)):
+        writer.add_scalar("epoch", float(epoch), step)  # Lightning's 0-based epoch
+        writer.add_scalar("val/loss", 1.0 / epoch, step)
+    writer.close()
+    loaded = report.load_run(run, tmp_path)
+    np.testing.assert_array_equal(loaded.val_epoch, [3, 4])
+    assert loaded.epochs == 4 and len(loaded.train_loss) == 0
+
+
+def test_empty_folder_exits_2_naming_it(tmp_path, capsys):
+    assert report.main([str(tmp_path)]) == 2
+    assert str(tmp_path) in capsys.readouterr().err
+    assert report.main([str(tmp_path / "nope")]) == 2
+    assert not (tmp_path / "report.md").exists()
+
+
+def test_unknown_group_by_key_exits_2(multirun, tmp_path, capsys):
+    assert report.main([str(multirun), "--group-by", "no.such.key", "--out", str(tmp_path)]) == 2
+    assert "no.such.key" in capsys.readouterr().err
