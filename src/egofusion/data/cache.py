@@ -93,6 +93,9 @@ class PrepConfig:
     depth: bool = True
     min_depth: float = 0.1
     max_frames: int | None = None
+    # An eval-time degradation (egofusion.evaluation.degrade.Degradation) applied to the raw
+    # images/scans before flow and depth are computed (robustness study); None = clean.
+    degradation: Any | None = None
 
     def __post_init__(self) -> None:
         if self.max_frames is not None and self.max_frames < 2:
@@ -117,6 +120,10 @@ def _key_payload(seq: Any, config: PrepConfig, n_frames: int, box: tuple[int, ..
         files += [seq.scan_paths[0], seq.scan_paths[n_frames - 1]]
     cfg = asdict(config)
     cfg.pop("max_frames")  # n_frames below is what matters
+    if config.degradation is None:
+        cfg.pop("degradation")  # clean caches keep the keys they had before degradations existed
+    else:
+        cfg["degradation"] = config.degradation.key
     if not config.flow:
         cfg.update(flow_method=None, flow_preset=None, raft_weights=None)
     if not config.depth:
@@ -415,14 +422,20 @@ def build_sequence_cache(
     T_crop_img = np.array([[1.0, 0.0, -left], [0.0, 1.0, -top], [0.0, 0.0, 1.0]])
     P2_crop, T_cam0_velo = T_crop_img @ seq.calib.P2, seq.calib.T_cam0_velo
 
+    degradation = config.degradation
     prev = None
     with _progress(progress) as bar:
         task = bar.add_task(f"prep {seq.seq_id} ({seq.root.name})", total=n)
         for i in range(n):
             img = seq.image(i)  # (H, W, 3) uint8
+            if degradation is not None:
+                img = degradation.apply_image(img, i)
             rgb[i] = img[rows, cols].transpose(2, 0, 1)
             if depth is not None:
-                d = project_lidar(seq.scan(i), P2_crop, T_cam0_velo, (w, h), config.min_depth)
+                scan = seq.scan(i)
+                if degradation is not None:
+                    scan = degradation.apply_scan(scan, i)
+                d = project_lidar(scan, P2_crop, T_cam0_velo, (w, h), config.min_depth)
                 di = d.astype(np.float16)  # (h, w) metres, 0 = no return
                 depth[i, 0] = di
                 valid = di[di > 0]

@@ -19,6 +19,7 @@ import random
 import warnings
 import zlib
 from collections.abc import Sequence
+from dataclasses import replace
 from pathlib import Path
 from typing import Any, Literal
 
@@ -130,6 +131,7 @@ class EgoMotionDataModule(L.LightningDataModule):
         prep_workers: int = 0,
         depth_invalid: Literal["affine", "zero"] = "affine",
         progress: bool = True,
+        test_degradation: Any | None = None,
     ) -> None:
         super().__init__()
         if source not in ("synthetic", "kitti"):
@@ -174,6 +176,7 @@ class EgoMotionDataModule(L.LightningDataModule):
         self.prep_workers = prep_workers
         self.depth_invalid = depth_invalid
         self.progress = progress
+        self.test_degradation = test_degradation
 
         self._dataset_root: Path | None = None
         self.entries: dict[str, CacheEntry] = {}
@@ -247,15 +250,28 @@ class EgoMotionDataModule(L.LightningDataModule):
         root = self.dataset_root
         train, test = self._present(root)
         self._check_nonempty(train, test, root, "present")
-        entries = build_caches(
-            root,
-            list(dict.fromkeys(train + test)),
-            self.cache_dir,
-            self.prep_config,
-            missing_modality=self.missing_modality,
-            num_workers=self.prep_workers,
-            progress=self.progress,
-        )
+        jobs = [(list(dict.fromkeys(train + test)), self.prep_config)]
+        if self.test_degradation is not None:
+            # Robustness pass: test sequences are re-preprocessed from degraded raw data (flow
+            # recomputed from the degraded images); training statistics stay the clean ones.
+            overlap = sorted(set(train) & set(test))
+            if overlap:
+                raise ValueError(
+                    f"test_degradation needs disjoint train and test sequences; both hold {overlap}"
+                )
+            degraded = replace(self.prep_config, degradation=self.test_degradation)
+            jobs = [(train, self.prep_config), (test, degraded)]
+        entries: dict[str, CacheEntry] = {}
+        for seq_ids, config in jobs:
+            entries |= build_caches(
+                root,
+                seq_ids,
+                self.cache_dir,
+                config,
+                missing_modality=self.missing_modality,
+                num_workers=self.prep_workers,
+                progress=self.progress,
+            )
         train = [s for s in train if s in entries]
         test = [s for s in test if s in entries]
         self._check_nonempty(train, test, root, "usable with modalities " + str(self.modalities))

@@ -30,6 +30,8 @@ class Material(IntEnum):
     CAR_PAINT = 10
     CAR_GLASS = 11
     TYRE = 12
+    STONE = 13  # facade relief (pilasters, balconies), bollards: plain textured stone
+    SIGN = 14  # traffic-sign plates: retro-reflective
 
 
 #: LiDAR reflectance per material (0..1); lane paint and windows are handled in shade_points.
@@ -38,6 +40,7 @@ for _m, _r in {
     Material.ASPHALT: 0.12, Material.KERB: 0.35, Material.SIDEWALK: 0.28, Material.GRASS: 0.22,
     Material.FACADE: 0.32, Material.ROOF: 0.2, Material.TRUNK: 0.18, Material.FOLIAGE: 0.3,
     Material.POLE: 0.55, Material.CAR_PAINT: 0.45, Material.CAR_GLASS: 0.06, Material.TYRE: 0.04,
+    Material.STONE: 0.3, Material.SIGN: 0.85,
 }.items():  # fmt: skip
     REFLECTANCE[_m] = _r
 PAINT_REFLECTANCE = 0.75  # retro-reflective lane paint: the brightest returns on a road
