@@ -162,7 +162,14 @@ def assert_trained(trainer, module, before: dict[str, torch.Tensor]) -> None:
     after = dict(module.named_parameters())
     unchanged = [n for n, p in before.items() if torch.equal(p, after[n].detach())]
     # Every parameter takes part in the loss: one that did not move is a dead branch or head.
-    assert not unchanged, f"{len(unchanged)}/{len(before)} parameters did not change: {unchanged[:8]}"
+    # Exception: late fusion's learned confidences over a single branch are a softmax over one
+    # logit, identically 1, so they get no gradient (and start at zero, so no weight decay).
+    model = module.model
+    if getattr(model, "confidences", None) is not None and len(model.branches) == 1:
+        unchanged = [n for n in unchanged if not n.startswith("model.confidences.")]
+    assert not unchanged, (
+        f"{len(unchanged)}/{len(before)} parameters did not change: {unchanged[:8]}"
+    )
 
 
 def assert_contracts(model, batch: dict) -> None:
@@ -214,6 +221,16 @@ def first_batch(datamodule) -> dict:
 # --------------------------------------------------------------------------------------------
 # Fixtures: one data module per modality set, built (and cached) once for this file
 # --------------------------------------------------------------------------------------------
+@pytest.fixture(scope="module", autouse=True)
+def single_thread():
+    """One intra-op thread: on these tiny tensors two OpenMP threads on a shared 2-core box
+    spend most of their time waiting for each other (a cell takes ~3 s instead of ~0.4 s)."""
+    previous = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(previous)
+
+
 @pytest.fixture(scope="module")
 def datamodules(tiny_cache_dir, tmp_path_factory):
     from egofusion.train import build_datamodule

@@ -527,6 +527,7 @@ def measure_lightning_over_plain(s: BenchSettings) -> dict[str, Any]:
         logging.getLogger(logger_name).setLevel(logging.ERROR)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # "no val loader", "few workers": expected here
+        _plain_rate(copy.deepcopy(init), batches, s.warmup_batches)  # process-wide warm-up
         # Alternate the order so neither side always runs right after the other's warm state.
         for r in range(s.repeats):
             sides = [("plain", plain), ("lightning", light)]
@@ -593,18 +594,31 @@ def _flops_at(s: BenchSettings, hw: tuple[int, int], batch_size: int, repeats: i
     loss_fn = _loss()
     for v in variants.values():  # warm-up: allocator, oneDNN primitives, AdamW state
         _train_step(v["model"], loss_fn, v["opt"], v["batch"])
+    # The GEMM peak is re-measured between the steps, so that load from other processes on a
+    # shared machine weighs on the numerator and the denominator alike.
+    n = s.gemm_n
+    a, b, c = torch.randn(n, n), torch.randn(n, n), torch.empty(n, n)
+    gemm_times = []
     for r in range(repeats):
+        for _ in range(3):
+            t0 = time.perf_counter()
+            torch.mm(a, b, out=c)
+            gemm_times.append(time.perf_counter() - t0)
         order = list(variants.values())
         for v in order if r % 2 == 0 else order[::-1]:
             t0 = time.perf_counter()
             _train_step(v["model"], loss_fn, v["opt"], v["batch"])
             v["times"].append(time.perf_counter() - t0)
+    gemm_local = 2.0 * n**3 / _median(gemm_times) / 1e9
+    peak = gemm_local if math.isfinite(gemm_local) and gemm_local > 0 else gemm
     out: dict[str, Any] = {
         "input_hw": list(hw),
         "batch_size": batch_size,
         "flops_per_step": flops,
         "gflops_per_sample": flops / batch_size / 1e9,
         "repeats": repeats,
+        "gemm_gflops_interleaved": gemm_local,
+        "gemm_gflops_standalone": gemm,
     }
     for name, v in variants.items():
         t = _median(v["times"])
@@ -612,7 +626,8 @@ def _flops_at(s: BenchSettings, hw: tuple[int, int], batch_size: int, repeats: i
             "step_s": t,
             "samples_per_s": batch_size / t,
             "gflops_per_s": flops / t / 1e9,
-            "fraction_of_gemm_peak": flops / t / 1e9 / gemm,
+            "fraction_of_gemm_peak": flops / t / 1e9 / peak,
+            "fraction_of_standalone_gemm_peak": flops / t / 1e9 / gemm,
             "step_times_s": [round(x, 4) for x in v["times"]],
         }
     out["channels_last_speedup"] = _ratio(
@@ -931,20 +946,45 @@ def _rss_child(spec: str) -> None:
     import torch
 
     cfg = json.loads(spec)
-    kib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    kib = _vm_hwm_kib() or resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     torch.manual_seed(0)
     model = _build_model(cfg["encoder"]).train()
     batch = _random_batch(cfg["batch"], tuple(cfg["hw"]))
     opt = _optimizer_factory()(params=model.parameters())
     loss_fn = _loss()
-    before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    before = _vm_hwm_kib() or resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     times = []
     for _ in range(cfg["steps"]):
         t0 = time.perf_counter()
         _train_step(model, loss_fn, opt, batch)
         times.append(time.perf_counter() - t0)
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-    print(json.dumps({"imports_kib": kib, "before_kib": before, "peak_kib": peak, "step_s": times}))
+    print(
+        json.dumps(
+            {
+                "hwm_kib": _vm_hwm_kib(),
+                "imports_kib": kib,
+                "before_kib": before,
+                "ru_maxrss_kib": peak,
+                "step_s": times,
+            }
+        )
+    )
+
+
+def _vm_hwm_kib() -> int | None:
+    """Peak RSS of this process's own address space (``VmHWM``), None where /proc is absent.
+
+    Preferred over ``ru_maxrss``: Linux carries ``ru_maxrss`` over ``execve``, so a child
+    started from a large parent reports at least the parent's peak at fork time.
+    """
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1])
+    except OSError:
+        pass
+    return None
 
 
 def measure_peak_rss(s: BenchSettings) -> dict[str, Any]:
@@ -964,11 +1004,15 @@ def measure_peak_rss(s: BenchSettings) -> dict[str, Any]:
     child = json.loads(proc.stdout.strip().splitlines()[-1])
     children_kib = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
     gib = 1024.0**2  # ru_maxrss is in KiB on Linux
+    peak_kib = child["hwm_kib"] if child["hwm_kib"] is not None else child["ru_maxrss_kib"]
     return {
-        "peak_rss_gib": child["peak_kib"] / gib,
+        "peak_rss_gib": peak_kib / gib,
+        "peak_rss_source": "VmHWM" if child["hwm_kib"] is not None else "ru_maxrss",
         "rss_after_imports_gib": child["imports_kib"] / gib,
         "rss_model_built_gib": child["before_kib"] / gib,
-        # RUSAGE_CHILDREN is the largest child waited for so far (DataLoader workers included).
+        "child_ru_maxrss_gib": child["ru_maxrss_kib"] / gib,
+        # Both ru_maxrss figures include the parent's peak at fork (kept over execve) and,
+        # for RUSAGE_CHILDREN, every child waited for so far (DataLoader workers included).
         "rusage_children_max_gib": children_kib / gib,
         "rusage_children_max_before_gib": before / gib,
         "step_s": [round(x, 3) for x in child["step_s"]],
@@ -995,15 +1039,26 @@ def run(s: BenchSettings, log: Callable[[str], None] | None = None) -> dict[str,
         "host": _host(),
     }
     details: dict[str, Any] = {}
+    seconds: dict[str, float] = {}
+    clock = [time.perf_counter()]
+
+    def lap(name: str) -> None:
+        now = time.perf_counter()
+        seconds[name] = round(now - clock[0], 2)
+        clock[0] = now
+
     work = Path(tempfile.mkdtemp(prefix="egofusion_bench_"))
     try:
         log("GEMM peak")
         details["gemm"] = measure_gemm_peak(s.gemm_n, s.gemm_repeats)
         gemm = details["gemm"]["gemm_peak_gflops"]
+        lap("gemm")
         log("Lightning vs plain loop")
         details["lightning"] = measure_lightning_over_plain(s)
+        lap("lightning")
         log("FLOP efficiency")
         details["flops"] = measure_flops(s, gemm)
+        lap("flops")
         log("full-size sequence + preprocessing")
         full_root = write_kitti_like_sequence(
             work / "full_seq",
@@ -1014,6 +1069,7 @@ def run(s: BenchSettings, log: Callable[[str], None] | None = None) -> dict[str,
         )
         details["prep"] = measure_prep(s, full_root, work)
         full_entry = details["prep"].pop("_entry")
+        lap("prep")
         log("data loaders")
         details["loader"] = measure_loader(
             s,
@@ -1021,10 +1077,13 @@ def run(s: BenchSettings, log: Callable[[str], None] | None = None) -> dict[str,
             details["flops"]["paper"]["contiguous"]["samples_per_s"],
             full_entry,
         )
+        lap("loader")
         log("latency")
         details["latency"] = measure_latency(s, full_root, full_entry, work)
+        lap("latency")
         log("peak RSS (subprocess)")
         details["memory"] = measure_peak_rss(s)
+        lap("memory")
     finally:
         shutil.rmtree(work, ignore_errors=True)
     d = details
@@ -1060,6 +1119,7 @@ def run(s: BenchSettings, log: Callable[[str], None] | None = None) -> dict[str,
     result["passed"] = {k: _passes(k, result[k]) for k, t in TARGETS.items() if t[0] is not None}
     result["targets"] = {k: {"op": t[0], "value": t[1]} for k, t in TARGETS.items() if t[0]}
     result["details"] = details
+    result["seconds_per_measurement"] = seconds
     result["total_seconds"] = round(time.perf_counter() - t_start, 1)
     result["host"]["torch_threads_end"] = torch.get_num_threads()
     return result
@@ -1143,7 +1203,10 @@ def render_table(result: Mapping[str, Any], file=None):
         if split:
             parts = ", ".join(f"{k} {v:.1f}" for k, v in split.items())
             table.add_row(f"  latency split {name}", "", "", "", parts + " (ms)")
-    Console(file=file or sys.stdout).print(table)
+    console = Console(file=file or sys.stdout)
+    if not console.is_terminal:  # files and pipes: wide enough for one line per figure
+        console = Console(file=file or sys.stdout, width=150)
+    console.print(table)
     return table
 
 

@@ -395,9 +395,8 @@ class EgoMotionDataModule(L.LightningDataModule):
             raise KeyError(f"sequence {seq} not loaded; loaded: {sorted(self.entries)}")
         return np.array(self.entries[seq].poses)
 
-    @property
-    def train_target_mean(self) -> np.ndarray:
-        """``(3,)`` mean (dx, dz, dyaw) over the training samples (mean-motion baseline)."""
+    def _train_targets(self) -> np.ndarray:
+        """``(N, 3)`` targets (dx, dz, dyaw) of the training samples."""
         idx = self.splits.get("train")
         if not idx:
             raise RuntimeError("call setup() first")
@@ -405,7 +404,17 @@ class EgoMotionDataModule(L.LightningDataModule):
         for s, t in idx:
             by_seq.setdefault(s, []).append(t)
         rows = [np.asarray(self.entries[s].targets)[ts] for s, ts in by_seq.items()]
-        return np.concatenate(rows).mean(0)
+        return np.concatenate(rows)
+
+    @property
+    def train_target_mean(self) -> np.ndarray:
+        """``(3,)`` mean (dx, dz, dyaw) over the training samples (mean-motion baseline)."""
+        return self._train_targets().mean(0)
+
+    @property
+    def train_target_std(self) -> np.ndarray:
+        """``(3,)`` standard deviation of (dx, dz, dyaw) over the training samples."""
+        return self._train_targets().std(0)
 
     @property
     def norm_stats(self) -> dict[str, Any]:

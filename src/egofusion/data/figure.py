@@ -56,8 +56,10 @@ def _lidar_panel(ax, fig, seq: KittiSequence, frame: int, rgb: np.ndarray) -> No
     if w.size == 0:
         ax.text(0.5, 0.5, "no LiDAR points inside the image", transform=ax.transAxes, ha="center")
         return
+    # One marker about one image pixel wide, whatever the image size (size in points^2).
+    pixel_pts = ax.get_window_extent().width * 72.0 / ax.figure.dpi / W
     sc = ax.scatter(
-        u[order], v[order], c=w[order], s=max(0.5, 2.0 * W / 1241), cmap="turbo_r",
+        u[order], v[order], c=w[order], s=max(0.5, (0.7 * pixel_pts) ** 2), cmap="turbo_r",
         vmin=0.0, vmax=float(np.percentile(w, 99)), linewidths=0,
     )  # fmt: skip
     ax.set_xlim(-0.5, W - 0.5)

@@ -42,6 +42,12 @@ class EgomotionModule(pl.LightningModule):
             (late fusion).
         channels_last: convert 4-D image inputs to channels_last memory format.
         config: the resolved run configuration, stored in every checkpoint.
+        scale_outputs: map the network's raw outputs through the training targets' mean and
+            standard deviation (``pose = mean + std * raw``). The heads then regress
+            standardised targets: yaw steps (~0.01 rad) and forward steps (~1 m) differ by two
+            orders of magnitude, and without the scaling a freshly initialised head predicts
+            yaw noise of ~0.5 rad that takes many epochs to shrink. The loss (eq. 3.1) is still
+            computed on physical units. The statistics are buffers, so checkpoints carry them.
     """
 
     def __init__(
@@ -54,8 +60,12 @@ class EgomotionModule(pl.LightningModule):
         aux_loss_weight: float = 0.0,
         channels_last: bool = False,
         config: Mapping[str, Any] | None = None,
+        scale_outputs: bool = True,
     ) -> None:
         super().__init__()
+        self.scale_outputs = scale_outputs
+        self.register_buffer("target_mean", torch.zeros(3))
+        self.register_buffer("target_std", torch.ones(3))
         self.model = model
         self.loss = loss
         self.optimizer_factory = optimizer
@@ -80,7 +90,27 @@ class EgomotionModule(pl.LightningModule):
                 else v
                 for k, v in batch.items()
             }
-        return self.model(batch)
+        out = self.model(batch)
+        if not self.scale_outputs:
+            return out
+        scale = lambda p: self.target_mean + self.target_std * p  # noqa: E731
+        return out._replace(
+            pose=scale(out.pose),
+            branch_poses=None if out.branch_poses is None
+            else {k: scale(v) for k, v in out.branch_poses.items()},
+        )
+
+    def set_target_statistics(self, mean, std) -> None:
+        """Set the output scaling from the training targets' ``(3,)`` mean and std."""
+        std = torch.as_tensor(std, dtype=torch.float32).clamp_min(1e-6)
+        self.target_mean.copy_(torch.as_tensor(mean, dtype=torch.float32))
+        self.target_std.copy_(std)
+
+    def setup(self, stage: str) -> None:
+        dm = getattr(self.trainer, "datamodule", None) if self._trainer is not None else None
+        if stage == "fit" and self.scale_outputs and dm is not None:
+            # A resumed run restores the same buffers from its checkpoint afterwards.
+            self.set_target_statistics(dm.train_target_mean, dm.train_target_std)
 
     def _losses(self, out: PoseOutput, target: torch.Tensor) -> dict[str, torch.Tensor]:
         if out.branch_poses and self.aux_loss_weight > 0:

@@ -21,23 +21,39 @@ import numpy as np
 import trimesh
 from scipy.spatial import cKDTree
 
-from egofusion.data.synth.textures import FaceAttributes, Material
+from egofusion.data.synth.textures import FaceAttributes, Material, value_noise
 from egofusion.data.synth.trajectory import Trajectory
 
-__all__ = ["StaticScene", "MovingCars", "Lighting", "build_scene"]
+__all__ = ["StaticScene", "MovingCars", "Lighting", "build_scene", "road_height"]
 
 # Cross-section of the road strip: (d, height above road); bands between consecutive points.
+# The carriageway has a crown at the centre line (d = 1.75) and falls off at _CROSSFALL to
+# both kerbs, with enough lateral points for the surface roughness of build_scene.
+_CROSSFALL = 0.015
+_CROWN_D = 1.75
+_ROAD_D = (-4.0, -2.5, -1.0, 0.5, 1.75, 3.0, 4.5, 6.0, 7.5)
+
+
+def road_height(d: np.ndarray | float) -> np.ndarray:
+    """Height (m) of the carriageway above the centreline profile at lateral offset ``d``."""
+    return -_CROSSFALL * np.abs(np.asarray(d, dtype=np.float64) - _CROWN_D)
+
+
 _CROSS = np.array(
-    [(-6.5, -0.35), (-6.5, 0.15), (-4.0, 0.15), (-4.0, 0.0), (1.75, 0.0), (7.5, 0.0),
-     (7.5, 0.15), (10.0, 0.15), (10.0, -0.35)]
-)  # fmt: skip
-_BANDS = [Material.SIDEWALK, Material.SIDEWALK, Material.KERB, Material.ASPHALT,
-          Material.ASPHALT, Material.KERB, Material.SIDEWALK, Material.SIDEWALK]  # fmt: skip
+    [(-6.5, -0.35), (-6.5, 0.15), (-4.0, 0.15)]
+    + [(d, float(road_height(d))) for d in _ROAD_D]
+    + [(7.5, 0.15), (10.0, 0.15), (10.0, -0.35)]
+)
+_ROAD_POINTS = slice(3, 3 + len(_ROAD_D))  # cross-section points on the carriageway
+_BANDS = [Material.SIDEWALK, Material.SIDEWALK, Material.KERB] + [Material.ASPHALT] * (
+    len(_ROAD_D) - 1
+) + [Material.KERB, Material.SIDEWALK, Material.SIDEWALK]
 _COLORS = {
     Material.ASPHALT: (0.30, 0.30, 0.31), Material.SIDEWALK: (0.56, 0.54, 0.50),
     Material.KERB: (0.66, 0.65, 0.62), Material.GRASS: (0.22, 0.38, 0.14),
     Material.TRUNK: (0.36, 0.26, 0.16), Material.POLE: (0.55, 0.56, 0.58),
     Material.CAR_GLASS: (0.10, 0.12, 0.15), Material.TYRE: (0.06, 0.06, 0.06),
+    Material.STONE: (0.62, 0.60, 0.56), Material.SIGN: (0.85, 0.85, 0.88),
 }  # fmt: skip
 _FACADE_PALETTE = np.array(
     [(0.78, 0.72, 0.62), (0.70, 0.45, 0.35), (0.85, 0.82, 0.75), (0.60, 0.62, 0.65),
@@ -250,9 +266,99 @@ class MovingCars:
         for k in range(len(ss)):
             V, F, A = _car_template(cols[k])
             fk, lk = (-f[k], -left[k]) if back[k] else (f[k], left[k])
-            base = P[k] + dd[k] * left[k]
+            base = P[k] + dd[k] * left[k] + float(road_height(dd[k])) * u[k]
             b.add(base + V[:, :1] * fk + V[:, 1:2] * lk + V[:, 2:3] * u[k], F, A)
         return b.build(self.traj.G_w_raw)
+
+
+def _facade_relief(b: _MeshBuilder, rng: np.random.Generator, frame: tuple, L: float,
+                   front: float, side: float, height: float, floor_h: float,
+                   col: np.ndarray) -> None:  # fmt: skip
+    """Pilasters and balconies on a building's street front, at irregular spacing.
+
+    ``frame`` is the building centre's road frame (P, f, left, up), ``front`` the lateral
+    offset of its street face, ``side`` +1 (left of the road) or -1. A flat facade parallel to
+    the road constrains ICP across the road only; these give it edges along the road.
+    """
+    out = -side  # lateral direction from the facade towards the road
+    stone = np.clip(col * rng.uniform(0.75, 1.15), 0.0, 1.0)
+    if rng.random() < 0.8:  # pilasters / columns
+        a = -L / 2 + rng.uniform(0.2, 2.5)
+        while a < L / 2 - 0.4:
+            w, p = rng.uniform(0.35, 0.9), rng.uniform(0.2, 0.55)
+            top = height if rng.random() < 0.6 else rng.uniform(2.8, max(3.0, height))
+            lo, hi = sorted((front - out * 0.05, front + out * p))
+            b.add_box(*frame, _box_local(a, a + w, lo, hi, -0.6, top), Material.STONE, stone)
+            a += w + rng.uniform(1.2, 6.0)
+    if rng.random() < 0.55:  # balconies / bays on the upper floors
+        c = floor_h
+        while c < height - 1.2:
+            a = -L / 2 + rng.uniform(0.3, 3.0)
+            while a < L / 2 - 1.5:
+                w, p = rng.uniform(1.2, 3.0), rng.uniform(0.7, 1.4)
+                lo, hi = sorted((front - out * 0.05, front + out * p))
+                a1 = min(a + w, L / 2)
+                b.add_box(*frame, _box_local(a, a1, lo, hi, c, c + 1.0), Material.STONE, stone)
+                a = a1 + rng.uniform(1.5, 6.0)
+            c += floor_h
+    # A recessed-looking entrance: a dark door panel and a canopy above it.
+    if rng.random() < 0.6:
+        a = rng.uniform(-L / 2 + 0.5, L / 2 - 2.0)
+        lo, hi = sorted((front - out * 0.05, front + out * 0.04))
+        b.add_box(*frame, _box_local(a, a + 1.4, lo, hi, 0.0, 2.3), Material.TYRE,
+                  np.array([0.16, 0.12, 0.1]))  # fmt: skip
+        lo, hi = sorted((front - out * 0.05, front + out * 1.2))
+        b.add_box(*frame, _box_local(a - 0.3, a + 1.7, lo, hi, 2.5, 2.7), Material.STONE, stone)
+
+
+def _street_furniture(b: _MeshBuilder, rng: np.random.Generator, traj: Trajectory,
+                      corridor: _Corridor, side: float, edge: float) -> None:  # fmt: skip
+    """Traffic signs, bollards, bushes and benches on one side's sidewalk, irregularly spaced.
+
+    Small vertical objects 5-30 m away are what pins a LiDAR scan along a street (each is hit
+    by many beams); sign plates face the traffic, so their normals point along the road.
+    """
+    s = traj.road_s
+    cur = s[0] + rng.uniform(0, 6)
+    while cur < s[-1] - 2:
+        cur += rng.uniform(4, 14)
+        kind = rng.random()
+        d = side * (edge - rng.uniform(0.35, 0.8))  # near the kerb ...
+        if kind > 0.62:
+            d = side * (edge + rng.uniform(0.3, 1.5))  # ... or beyond the sidewalk
+        Pc, fc, lc, uc = (x[0] for x in _frames_at(traj, np.array([cur])))
+        base = Pc + d * lc
+        if corridor.worst(base[None]) > _CORRIDOR:
+            continue
+        frame = (base, fc, lc, uc)
+        if kind < 0.35:  # traffic sign: post and a plate facing the traffic
+            h = rng.uniform(2.2, 3.0)
+            b.add_box(*frame, _box_local(-0.04, 0.04, -0.04, 0.04, 0.0, h), Material.POLE,
+                      _COLORS[Material.POLE])  # fmt: skip
+            wid = rng.uniform(0.3, 0.45)
+            col = np.array([(0.8, 0.1, 0.1), (0.1, 0.25, 0.7), (0.9, 0.8, 0.1)][rng.integers(3)])
+            b.add_box(*frame, _box_local(0.05, 0.09, -wid, wid, h - 2 * wid, h), Material.SIGN, col)
+        elif kind < 0.62:  # a row of bollards
+            a = 0.0
+            for _ in range(int(rng.integers(2, 5))):
+                b.add_box(*frame, _box_local(a - 0.08, a + 0.08, -0.08, 0.08, 0.0, 0.95),
+                          Material.STONE, _COLORS[Material.STONE])  # fmt: skip
+                a += rng.uniform(1.2, 2.2)
+            cur += a
+        elif kind < 0.88:  # bush
+            r = rng.uniform(0.5, 1.1)
+            ico = trimesh.creation.icosphere(subdivisions=0)
+            cv = ico.vertices * r * rng.uniform(0.8, 1.2, (len(ico.vertices), 1))
+            cv[:, 2] = cv[:, 2] * rng.uniform(0.6, 0.9) + 0.6 * r
+            cvw = base + cv[:, :1] * fc + cv[:, 1:2] * lc + cv[:, 2:3] * uc
+            green = np.array([0.18, 0.34, 0.12]) * rng.uniform(0.7, 1.2, 3)
+            b.add(cvw, ico.faces.copy(),
+                  FaceAttributes.empty(len(ico.faces), Material.FOLIAGE, green))  # fmt: skip
+        else:  # bench
+            ln = rng.uniform(1.4, 2.2)
+            b.add_box(*frame, _box_local(-ln / 2, ln / 2, -0.25, 0.25, 0.0, 0.48),
+                      Material.TRUNK, _COLORS[Material.TRUNK])  # fmt: skip
+            cur += ln
 
 
 def build_scene(
@@ -267,10 +373,21 @@ def build_scene(
 
     # Road strip.
     nc = len(_CROSS)
+    # Surface roughness of the carriageway (a few cm over 1-5 m, like worn asphalt): without
+    # it every LiDAR ring lands on the same circle of a perfect plane in every frame, which
+    # makes "no motion" look like a perfect fit to ICP.
+    height = np.broadcast_to(_CROSS[None, :, 1], (M, nc)).copy()
+    sd_pts = np.stack(
+        np.broadcast_arrays(s[:, None], _CROSS[None, _ROAD_POINTS, 0], float(traj.seq_id)), -1
+    ).reshape(-1, 3)
+    rough = 0.05 * (value_noise(sd_pts, 0.3, seed + 11) - 0.5) + 0.02 * (
+        value_noise(sd_pts, 1.1, seed + 12) - 0.5
+    )
+    height[:, _ROAD_POINTS] += rough.reshape(M, -1)
     V = (
         P[:, None, :]
         + left[:, None, :] * _CROSS[None, :, 0:1]
-        + u[:, None, :] * _CROSS[None, :, 1:2]
+        + u[:, None, :] * height[:, :, None]
     )
     sd = np.stack(np.broadcast_arrays(s[:, None], _CROSS[None, :, 0]), axis=-1)  # (M, nc, 2)
     i, j = np.meshgrid(np.arange(M - 1), np.arange(nc - 1), indexing="ij")
@@ -292,7 +409,11 @@ def build_scene(
     gx, gz = np.arange(lo[0], hi[0] + 5, 5.0), np.arange(lo[1], hi[1] + 5, 5.0)
     X, Z = np.meshgrid(gx, gz, indexing="ij")
     dist, near = tree.query(np.stack([X.ravel(), Z.ravel()], -1))
-    Y = -(traj.road_h[near] - 0.12)
+    # Gentle undulation away from the road (none under the sidewalks): terrain relief.
+    relief = np.clip((dist - 14.0) / 25.0, 0.0, 1.0) * (
+        0.9 * (value_noise(np.stack([X.ravel(), Z.ravel(), np.zeros(X.size)], -1), 0.06, seed + 13) - 0.5)
+    )
+    Y = -(traj.road_h[near] - 0.12 + relief)
     GV = np.stack([X.ravel(), Y, Z.ravel()], -1)
     nx, nz = X.shape
     i, j = np.meshgrid(np.arange(nx - 1), np.arange(nz - 1), indexing="ij")
@@ -311,7 +432,7 @@ def build_scene(
         # Buildings.
         cur = s[0] + rng.uniform(0, 10)
         while cur < s[-1] - 5:
-            cur += rng.uniform(15, 35) if rng.random() < 0.18 else rng.uniform(0.5, 5)
+            cur += rng.uniform(12, 35) if rng.random() < 0.22 else rng.uniform(0.5, 5)
             L = rng.uniform(8, 22)
             setback, depth = rng.uniform(0.5, 4.0), rng.uniform(8, 14)
             height = rng.uniform(5, 10) + tall * rng.uniform(0, 10)
@@ -338,11 +459,13 @@ def build_scene(
             )
             roof = np.array([0.32, 0.24, 0.2]) if rng.random() < 0.5 else np.array([0.3, 0.3, 0.32])
             b.add_box(Pc, fc, lc, uc, loc, Material.FACADE, col, Material.ROOF, roof, facade=style)
+            _facade_relief(b, rng, (Pc, fc, lc, uc), L, dc - side * depth / 2, side, height,
+                           style[1], col)  # fmt: skip
         # Trees and poles on the sidewalk.
         d_tree = side * (edge - 0.9) if side > 0 else -(edge - 0.8)
         cur = s[0] + rng.uniform(0, 8)
         while cur < s[-1]:
-            cur += rng.uniform(7, 20)
+            cur += rng.uniform(5, 18)
             Pc, fc, lc, uc = (x[0] for x in _frames_at(traj, np.array([cur])))
             base = Pc + d_tree * lc
             if corridor.worst(base[None]) > _CORRIDOR:
@@ -370,7 +493,7 @@ def build_scene(
         d_pole = side * (edge - 2.0) if side > 0 else -(edge - 2.1)
         cur = s[0] + rng.uniform(0, 30)
         while cur < s[-1]:
-            cur += rng.uniform(25, 45)
+            cur += rng.uniform(18, 40)
             Pc, fc, lc, uc = (x[0] for x in _frames_at(traj, np.array([cur])))
             base = Pc + d_pole * lc
             if corridor.worst(base[None]) > _CORRIDOR:
@@ -394,19 +517,20 @@ def build_scene(
                 Material.POLE,
                 _COLORS[Material.POLE],
             )
-        # Parked cars in the parking strips.
+        _street_furniture(b, rng, traj, corridor, side, edge)
+        # Parked cars in the parking strips, at irregular gaps.
         d_park = 6.4 if side > 0 else -2.9
-        occupancy = rng.uniform(0.2, 0.6)
+        occupancy = rng.uniform(0.3, 0.75)
         cur = s[0]
         while cur < s[-1] - 6:
-            cur += 6.0
+            cur += rng.uniform(5.4, 7.5)
             if rng.random() > occupancy:
                 continue
             Pc, fc, lc, uc = (x[0] for x in _frames_at(traj, np.array([cur]), pitched=True))
             yaw = rng.normal(0, 0.04)
             fr = np.cos(yaw) * fc + np.sin(yaw) * lc
             lr = np.cos(yaw) * lc - np.sin(yaw) * fc
-            base = Pc + d_park * lc
+            base = Pc + d_park * lc + float(road_height(d_park)) * uc
             if corridor.worst(_footprint(base, fr, lr, -2.2, 2.2, -0.9, 0.9, n=3)) > _CARRIAGEWAY:
                 continue
             V, F, A = _car_template(

@@ -3,7 +3,8 @@
 First stage of the synthetic world. Per sequence, a yaw-rate schedule (straights with small
 wander, turns with raised-cosine ramps) and a speed profile (slowing into sharp turns) are
 integrated at 50 Hz; the road is derived from the resulting path (scene.py), and a road
-elevation profile pitches the camera by a few degrees, so 3-DoF is only an approximation.
+elevation profile pitches the camera by a few degrees and the body rocks on its suspension by
+a few tenths (pitch and roll), so 3-DoF is only an approximation.
 Targets per sequence come from REFERENCE.md, "Real KITTI motion".
 
 Frames: the raw world is KITTI-like (x right, y down, z forward, yaw about y); the returned
@@ -249,7 +250,8 @@ def generate_trajectory(seq_id: str, n_frames: int, seed: int = 0) -> Trajectory
     idx = np.arange(n_frames) * SUBSTEPS
     psi = heading[idx]
     h_f, slope_f = (k * a for a in elevation(s_frames))
-    theta = np.arctan(slope_f)
+    body_pitch, body_roll = _body_motion(np.arange(n_frames) * FRAME_DT, seed, seq_id)
+    theta = np.arctan(slope_f) + body_pitch
     cy, sy, ct, st = np.cos(psi), np.sin(psi), np.cos(theta), np.sin(theta)
     T_raw = np.zeros((n_frames, 4, 4))
     # R = R_y(psi) @ R_x(theta); R_x(theta) tilts z towards -y (up) for theta > 0.
@@ -257,7 +259,10 @@ def generate_trajectory(seq_id: str, n_frames: int, seed: int = 0) -> Trajectory
     R_y[:, 0, 0], R_y[:, 0, 2], R_y[:, 1, 1], R_y[:, 2, 0], R_y[:, 2, 2] = cy, sy, 1, -sy, cy
     R_x = np.zeros((n_frames, 3, 3))
     R_x[:, 0, 0], R_x[:, 1, 1], R_x[:, 1, 2], R_x[:, 2, 1], R_x[:, 2, 2] = 1, ct, -st, st, ct
-    T_raw[:, :3, :3] = R_y @ R_x
+    cr, sr = np.cos(body_roll), np.sin(body_roll)
+    R_z = np.zeros((n_frames, 3, 3))
+    R_z[:, 0, 0], R_z[:, 0, 1], R_z[:, 1, 0], R_z[:, 1, 1], R_z[:, 2, 2] = cr, -sr, sr, cr, 1
+    T_raw[:, :3, :3] = R_y @ R_x @ R_z
     T_raw[:, 0, 3] = xz[idx, 0]
     T_raw[:, 1, 3] = -(h_f + CAMERA_HEIGHT)
     T_raw[:, 2, 3] = xz[idx, 1]
@@ -282,6 +287,24 @@ def generate_trajectory(seq_id: str, n_frames: int, seed: int = 0) -> Trajectory
         road_ds=road_ds,
         G_w_raw=G_w_raw,
     )
+
+
+def _body_motion(t: np.ndarray, seed: int, seq_id: str) -> tuple[np.ndarray, np.ndarray]:
+    """Pitch and roll (rad) of the car body on its suspension at times ``t (N,)``.
+
+    A few tenths of a degree at 0.5-2 Hz, as road unevenness rocks a real car. Besides
+    realism this matters for LiDAR odometry: with a rigidly level sensor every beam draws the
+    same circle on the ground in every frame, and ICP takes "no motion" for a perfect fit.
+    Random stream ``(seed, seq, 3)``, so the path itself does not change with it.
+    """
+    rng = np.random.default_rng((seed, int(seq_id), 3))
+    out = []
+    for amp_deg in (rng.uniform(0.25, 0.4), rng.uniform(0.15, 0.25)):
+        freq = rng.uniform(0.5, 2.0, 3)
+        w = np.array([0.6, 0.3, 0.1])
+        phase = rng.uniform(0, 2 * np.pi, 3)
+        out.append(np.deg2rad(amp_deg) * (w * np.sin(2 * np.pi * freq * t[:, None] + phase)).sum(-1))
+    return out[0], out[1]
 
 
 def motion_stats(T_w_cam: np.ndarray, dt: float = FRAME_DT) -> dict[str, float]:

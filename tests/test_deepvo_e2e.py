@@ -1,0 +1,140 @@
+"""Config tier: the DeepVO baseline (``fusion=deepvo``) end to end on the tiny synthetic world.
+
+``python train.py fusion=deepvo ...`` trains, validates and tests; the fusion group sets the
+data module's ``window`` and ``pair_rgb`` (``conf/data/synthetic.yaml`` reads them with
+``oc.select``), so the loaders serve windows ``(B, T, 3, H, W)`` of frame pairs, and the test
+stage turns window predictions back into one relative pose per frame pair.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+CONF = REPO / "conf"
+METRIC_KEYS = {"t_rel", "r_rel", "ate", "rpe_trans", "rpe_rot"}
+DEEPVO_SMALL = ["fusion=deepvo", "fusion.window=2", "fusion.lstm_hidden=32", "fusion.width=0.25"]
+
+
+def tiny_overrides(cache_dir: Path, run_dir: Path) -> list[str]:
+    return [
+        "data.preset=tiny",
+        f"data.cache_dir={cache_dir}",
+        "data.batch_size=4",
+        "data.num_workers=0",
+        "data.persistent_workers=false",
+        "trainer.max_epochs=2",
+        "trainer.limit_train_batches=2",
+        "trainer.limit_val_batches=1",
+        "trainer.log_every_n_steps=1",
+        # kiss_icp is covered by test_train_e2e; mean_motion is the baseline checked here.
+        "evaluation.baselines=[mean_motion]",
+        f"hydra.run.dir={run_dir}",
+    ]
+
+
+@pytest.fixture(scope="module")
+def deepvo_run(tiny_cache_dir, tmp_path_factory) -> Path:
+    work = tmp_path_factory.mktemp("deepvo_e2e")
+    run_dir = work / "run"
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    proc = subprocess.run(
+        [sys.executable, str(REPO / "train.py"), *DEEPVO_SMALL, *tiny_overrides(tiny_cache_dir, run_dir)],
+        cwd=work,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-6000:]
+    return run_dir
+
+
+def test_deepvo_metrics_next_to_mean_motion(deepvo_run):
+    metrics = json.loads((deepvo_run / "metrics.json").read_text())
+    assert {"deepvo", "mean_motion"} <= set(metrics)
+    assert "fusion" not in metrics  # the method key names the model that was trained
+    for method in ("deepvo", "mean_motion"):
+        assert {"09", "10", "mean"} <= set(metrics[method]), method
+        for seq in ("09", "10", "mean"):
+            assert set(metrics[method][seq]) == METRIC_KEYS, (method, seq)
+        # t_rel/r_rel are NaN (null) on 10-frame sequences; the pairwise metrics are real.
+        for key in ("ate", "rpe_trans", "rpe_rot"):
+            value = metrics[method]["09"][key]
+            assert value is not None and math.isfinite(value) and value >= 0, (method, key)
+        assert metrics[method]["09"]["rpe_trans"] > 0
+
+
+def test_deepvo_predictions_cover_every_frame(deepvo_run, tiny_world):
+    from egofusion.data.kitti import open_sequence
+
+    for seq in ("09", "10"):
+        n_frames = len(open_sequence(tiny_world, seq))
+        rows = np.loadtxt(deepvo_run / "predictions" / f"{seq}.txt", ndmin=2)
+        assert rows.shape == (n_frames, 12), seq
+        assert np.isfinite(rows).all()
+        np.testing.assert_allclose(rows[0], [1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0], atol=1e-12)
+        assert (deepvo_run / "plots" / f"trajectory_{seq}.png").is_file()
+
+
+def test_deepvo_checkpoint_and_config(deepvo_run):
+    import torch
+    import yaml
+
+    cfg = yaml.safe_load((deepvo_run / "config_resolved.yaml").read_text())
+    assert cfg["fusion"]["_target_"] == "egofusion.models.deepvo.DeepVO"
+    assert cfg["data"]["window"] == 2 and cfg["data"]["pair_rgb"] is True
+    ckpt = torch.load(
+        deepvo_run / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=False
+    )
+    assert ckpt["egofusion_config"]["fusion"]["lstm_hidden"] == 32
+    assert any(k.startswith("model.lstm.") for k in ckpt["state_dict"])
+
+
+def test_deepvo_windows_from_the_composed_config(tiny_cache_dir, tmp_path):
+    """In process, fast: the composed config's data module serves what DeepVO consumes, and
+    the test windows cover every frame pair of a test sequence (RGB only: all DeepVO needs)."""
+    import torch
+    from hydra import compose, initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+    from hydra.core.hydra_config import HydraConfig
+    from omegaconf import open_dict
+
+    from egofusion.train import build_datamodule, build_module, model_name
+
+    overrides = [*DEEPVO_SMALL, *tiny_overrides(tiny_cache_dir, tmp_path)[:-1]]
+    overrides += ["data.modalities=[rgb]"]
+    GlobalHydra.instance().clear()
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+        cfg = compose("config", overrides=overrides, return_hydra_config=True)
+    with open_dict(cfg):
+        cfg.hydra.runtime.output_dir = str(tmp_path)
+    HydraConfig.instance().set_config(cfg)
+    assert model_name(cfg) == "deepvo"
+    dm = build_datamodule(cfg)
+    dm.setup("fit")
+    # RGB only, so sequence 03 (no LiDAR) is not lost for lack of depth.
+    batch = next(iter(dm.train_dataloader()))
+    w, h = dm.image_size
+    assert batch["rgb"].shape == (4, 2, 3, h, w) and batch["rgb_next"].shape == batch["rgb"].shape
+    assert batch["target"].shape == (4, 2, 3)
+    for seq in dm.test_sequences:
+        n_pairs = dm.entries[seq].n_pairs
+        covered = set()
+        for b in dm.sequence_dataloader(seq):
+            for f0 in b["frame"].tolist():
+                covered.update(range(f0, f0 + 2))
+        assert covered == set(range(n_pairs)), seq
+    module = build_module(cfg)
+    module.eval()
+    with torch.no_grad():
+        out = module(batch)
+    assert out.pose.shape == (4, 2, 3) and torch.isfinite(out.pose).all()
