@@ -38,6 +38,12 @@ aux_loss_weight: 0.1
 channels_last: false
 compile: false
 
+# Robustness study after the test stage (Table 4.3 analogue): any of brightness,
+# contrast, brightness_contrast, noise, blur, depth_noise; strengths in degrade_strength.
+degrade: []
+degrade_strength: {}
+degrade_seed: 0
+
 evaluation:
   # Baselines computed next to the model on the test sequences (metrics.json, comparison.md).
   baselines: [mean_motion, kiss_icp]
@@ -45,6 +51,9 @@ evaluation:
   test_ckpt: best
 
 hydra:
+  # The studies in sweeps/study/ (`python train.py +study=optimizer`).
+  searchpath:
+    - file://${egofusion_repo:}/sweeps
   run:
     dir: outputs/${now:%Y-%m-%d}/${now:%H-%M-%S}
   sweep:
@@ -55,4 +64,4 @@ hydra:
     chdir: false
     config:
       override_dirname:
-        exclude_keys: [data.root, ckpt_path, resume, hparams_search, experiment, trainer.max_epochs]
+        exclude_keys: [data.root, data.cache_dir, ckpt_path, resume, hparams_search, experiment, study, trainer.max_epochs]

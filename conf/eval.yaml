@@ -6,11 +6,7 @@ defaults:
 
 task_name: eval
 ckpt_path: ???
-# Robustness study (Table 4.3 analogue): any of brightness_contrast, noise, blur, depth_noise.
-degrade: []
-# Strengths per degradation (see egofusion/evaluation/degrade.py for the defaults).
-degrade_strength: {}
-degrade_seed: 0
+# Robustness study: `degrade=[brightness_contrast,noise,blur,depth_noise]` (see config.yaml).
 
 hydra:
   run:

@@ -174,8 +174,12 @@ def assert_trained(trainer, module, before: dict[str, torch.Tensor]) -> None:
 
 def assert_contracts(model, batch: dict) -> None:
     """Pose (B, 3); each encoder gives (B, out_features); heads take what the encoders give."""
-    from egofusion.models.fusion import EarlyFusion, IntermediateFusion, LateFusion
-    from egofusion.models.fusion import gather_modalities
+    from egofusion.models.fusion import (
+        EarlyFusion,
+        IntermediateFusion,
+        LateFusion,
+        gather_modalities,
+    )
 
     B = batch["target"].shape[0]
     model.eval()

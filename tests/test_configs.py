@@ -10,6 +10,8 @@ from hydra.core.global_hydra import GlobalHydra
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import open_dict
 
+import egofusion.train  # noqa: F401  (registers the resolver conf/config.yaml uses)
+
 CONF = Path(__file__).resolve().parents[1] / "conf"
 GROUPS = [
     "data",
@@ -121,6 +123,21 @@ def test_module_builds_with_optimizer_and_scheduler(tmp_path):
 
     cfg = compose_cfg(["encoder=test_tiny", "optimizer=sgd"], tmp_path)
     module = build_module(cfg)
-    conf = module.configure_optimizers()
-    assert isinstance(conf["optimizer"], __import__("torch").optim.SGD)
-    assert conf["lr_scheduler"]["monitor"] == "val/loss"
+    import torch
+
+    optimizer = module.configure_optimizers()
+    assert isinstance(optimizer, torch.optim.SGD)
+    # The module steps the plateau scheduler itself at the end of validation (exact resume).
+    assert isinstance(module._scheduler, torch.optim.lr_scheduler.ReduceLROnPlateau)
+    assert module._scheduler.patience == 5
+
+
+@pytest.mark.parametrize(
+    "study", sorted(p.stem for p in (CONF.parent / "sweeps" / "study").glob("*.yaml"))
+)
+def test_studies_compose(study, tmp_path):
+    cfg = compose_cfg([f"+study={study}"], tmp_path)
+    if study == "robustness":
+        assert list(cfg.degrade) == ["brightness_contrast", "noise", "blur", "depth_noise"]
+    else:
+        assert cfg.hydra.mode.name == "MULTIRUN" and cfg.hydra.sweeper.params

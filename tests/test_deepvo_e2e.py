@@ -45,9 +45,16 @@ def tiny_overrides(cache_dir: Path, run_dir: Path) -> list[str]:
 def deepvo_run(tiny_cache_dir, tmp_path_factory) -> Path:
     work = tmp_path_factory.mktemp("deepvo_e2e")
     run_dir = work / "run"
-    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    # One intra-op thread: with tiny tensors on a shared 2-core box, two OpenMP threads mostly
+    # wait for each other (about 30 s instead of 20 s for this run).
+    env = dict(os.environ, PYTHONUNBUFFERED="1", OMP_NUM_THREADS="1")
     proc = subprocess.run(
-        [sys.executable, str(REPO / "train.py"), *DEEPVO_SMALL, *tiny_overrides(tiny_cache_dir, run_dir)],
+        [
+            sys.executable,
+            str(REPO / "train.py"),
+            *DEEPVO_SMALL,
+            *tiny_overrides(tiny_cache_dir, run_dir),
+        ],
         cwd=work,
         env=env,
         capture_output=True,

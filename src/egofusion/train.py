@@ -20,7 +20,11 @@ from omegaconf import DictConfig, OmegaConf
 
 log = logging.getLogger("egofusion.train")
 
-CONFIG_DIR = str(Path(__file__).resolve().parents[2] / "conf")
+REPO_DIR = Path(__file__).resolve().parents[2]
+CONFIG_DIR = str(REPO_DIR / "conf")
+# conf/config.yaml finds the studies in sweeps/ through this resolver, from any working folder.
+if not OmegaConf.has_resolver("egofusion_repo"):
+    OmegaConf.register_new_resolver("egofusion_repo", lambda: str(REPO_DIR))
 METRIC_KEYS = ("t_rel", "r_rel", "ate", "rpe_trans", "rpe_rot")
 
 
@@ -253,6 +257,11 @@ def train(cfg: DictConfig) -> float:
         else None
     )
     metrics = evaluate_and_write(cfg, trainer, module, datamodule, run_dir, test_ckpt)
+    if cfg.get("degrade"):
+        from egofusion.evaluation import robustness
+
+        robustness.run(cfg, trainer, module, datamodule, run_dir, list(cfg.degrade), metrics,
+                       model=model_name(cfg))
     _log_hparams(cfg, trainer, metrics, best_val)
     _update_latest_link(run_dir)
     _print_summary(metrics, run_dir)

@@ -37,6 +37,8 @@ class SynthPreset:
     supersample: int = 2
     shadows: bool = True
     lidar_range: float = 120.0
+    #: weakest return the LiDAR detects: reflectance * cos(incidence) / range^2 (1/m^2)
+    lidar_min_return: float = 3e-5
     #: noise octaves of the solid textures; finer ones only pay off at larger image scales
     texture_octaves: int = 4
 

@@ -107,6 +107,7 @@ class SequenceRenderer:
         lidar_range: float = 120.0,
         shadows: bool = True,
         texture_octaves: int = 4,
+        lidar_min_return: float = 0.0,
     ) -> None:
         self.scene = scene
         self.static = _Target(scene.mesh, scene.attrs)
@@ -120,6 +121,7 @@ class SequenceRenderer:
         self.cam_dirs, self.c2 = camera_rays(calib, image_size, self.ss)  # cam0 axes, (n, 3)
         self.lidar_dirs = lidar_directions(lidar_azimuth)  # velodyne frame, (64 * n_az, 3)
         self.lidar_range = float(lidar_range)
+        self.lidar_min_return = float(lidar_min_return)
         self.shadows = shadows
         self.octaves = texture_octaves
         self._car_cache: tuple[int, _Target | None] | None = None
@@ -225,6 +227,13 @@ class SequenceRenderer:
         hits = self.cast(i, T_w_velo[:3, 3], dirs)
         sel = np.flatnonzero(hits.dist <= self.lidar_range)
         _, refl = self._material(i, hits, sel, need_rgb=False)
+        if self.lidar_min_return > 0 and sel.size:
+            # A return needs enough echo: reflectance * cos(incidence) / range^2 (Lambertian
+            # target) above the detector's threshold, so dark ground at grazing incidence
+            # fades out at a few tens of metres while walls answer to the full range.
+            cos_inc = np.abs(np.einsum("ij,ij->i", self._normals(i, hits, sel, dirs), dirs[sel]))
+            strong = refl * cos_inc >= self.lidar_min_return * hits.dist[sel] ** 2
+            sel, refl = sel[strong], refl[strong]
         xyz = self.lidar_dirs[sel] * hits.dist[sel, None]
         scan = np.concatenate([xyz, refl[:, None]], axis=1).astype(np.float32)
         return scan, hits.dynamic[sel]

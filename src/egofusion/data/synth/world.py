@@ -48,7 +48,7 @@ __all__ = [
 
 MANIFEST = "synth_manifest.json"
 #: Bump when the generated content changes, so cached worlds are regenerated.
-SYNTH_VERSION = 1
+SYNTH_VERSION = 2
 #: Sequences written without velodyne/, like KITTI's 03 (no raw LiDAR released).
 NO_VELODYNE = frozenset({"03"})
 
@@ -85,7 +85,7 @@ def build_sequence(
     renderer = SequenceRenderer(
         scene=scene, cars=cars, T_w_cam0=traj.T_w_cam0, times=traj.times, s_ego=traj.s,
         calib=calib, image_size=size, supersample=p.supersample, lidar_azimuth=p.lidar_azimuth,
-        lidar_range=p.lidar_range, shadows=p.shadows, texture_octaves=p.texture_octaves,
+        lidar_range=p.lidar_range, lidar_min_return=p.lidar_min_return, shadows=p.shadows, texture_octaves=p.texture_octaves,
     )  # fmt: skip
     return SequenceWorld(seq_id, p, traj, scene, cars, calib, size, renderer)
 
