@@ -145,3 +145,18 @@ def test_deepvo_windows_from_the_composed_config(tiny_cache_dir, tmp_path):
     with torch.no_grad():
         out = module(batch)
     assert out.pose.shape == (4, 2, 3) and torch.isfinite(out.pose).all()
+
+
+def test_window_split_always_leaves_a_validation_window():
+    """Regression: with window > 1 the split draws whole blocks of `window` pairs; the trailing
+    block of a sequence can be shorter than a window, and when it was the only val block drawn
+    (tiny world: 9 pairs, window 2, e.g. seed=61 for both 00 and 01) DeepVO trained without any
+    validation: no val/loss, no best checkpoint, the plateau scheduler never stepped."""
+    from egofusion.data.datamodule import _seq_seed, split_frames
+
+    for window in (2, 3, 5):
+        for n_pairs in (9, 11, 23):
+            for seed in range(100):
+                _, val = split_frames(n_pairs, 0.15, _seq_seed(seed, "00"), chunk=window)
+                runs = np.split(val, np.flatnonzero(np.diff(val) != 1) + 1)
+                assert any(len(r) >= window for r in runs), (window, n_pairs, seed, val)

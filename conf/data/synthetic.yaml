@@ -12,8 +12,8 @@ cache_dir: ${oc.env:EGOFUSION_CACHE,.egofusion_cache}
 train_sequences: ["00", "01", "02", "04", "05", "06", "07", "08"]
 test_sequences: ["09", "10"]
 val_fraction: 0.15
-# Any non-empty subset of [rgb, flow, depth].
-modalities: [rgb, flow, depth]
+# Any non-empty subset of [rgb, flow, depth] (fusion=deepvo sets [rgb]).
+modalities: ${oc.select:fusion.input_modalities,[rgb,flow,depth]}
 batch_size: 12
 num_workers: 0
 pin_memory: false

@@ -4,6 +4,8 @@
 _target_: egofusion.models.deepvo.DeepVO
 window: 5
 pair_rgb: true
+# Sets data.modalities: DeepVO reads RGB pairs only.
+input_modalities: [rgb]
 lstm_hidden: 1000
 lstm_layers: 2
 dropout: 0.5

@@ -6,7 +6,7 @@ modalities: ${data.modalities}
 grouping: paper
 encoder: ${encoder}
 # Per-branch encoder overrides, e.g. {flow_depth: {_target_: ..., name: small_cnn}}.
-branch_encoders: null
+branch_encoders: {}
 head:
   _target_: egofusion.models.heads.PerDofHeads
   _partial_: true

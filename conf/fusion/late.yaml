@@ -5,7 +5,7 @@ _target_: egofusion.models.fusion.LateFusion
 modalities: ${data.modalities}
 grouping: paper
 encoder: ${encoder}
-branch_encoders: null
+branch_encoders: {}
 combine: learned
 head:
   _target_: egofusion.models.heads.PerDofHeads

@@ -159,8 +159,8 @@ class BenchSettings:
     def quick(cls, **kw: Any) -> BenchSettings:
         base = dict(
             preset="tiny",
-            train_batches=12,
-            warmup_batches=3,
+            train_batches=10,
+            warmup_batches=2,
             repeats=3,
             flops_repeats=2,
             prep_repeats=3,
@@ -229,6 +229,9 @@ def _host() -> dict[str, Any]:
         "torch_interop_threads": torch.get_num_interop_threads(),
         "cv2_threads": cv2.getNumThreads(),
         "omp_num_threads_env": os.environ.get("OMP_NUM_THREADS"),
+        "omp_wait_policy_env": os.environ.get("OMP_WAIT_POLICY"),
+        # Other processes on the machine: the 1-minute load average (2 cores: > 2 is contended).
+        "loadavg_1min": os.getloadavg()[0] if hasattr(os, "getloadavg") else None,
         "python": platform.python_version(),
         "platform": platform.platform(),
         "torch": torch.__version__,
@@ -1122,6 +1125,8 @@ def run(s: BenchSettings, log: Callable[[str], None] | None = None) -> dict[str,
     result["seconds_per_measurement"] = seconds
     result["total_seconds"] = round(time.perf_counter() - t_start, 1)
     result["host"]["torch_threads_end"] = torch.get_num_threads()
+    if hasattr(os, "getloadavg"):
+        result["host"]["loadavg_1min_end"] = os.getloadavg()[0]
     return result
 
 
@@ -1220,8 +1225,20 @@ def main(argv: list[str] | None = None) -> int:
         default=os.environ.get("EGOFUSION_CACHE", ".egofusion_cache"),
         help="synthetic world and caches (default: $EGOFUSION_CACHE or .egofusion_cache)",
     )
+    p.add_argument(
+        "--threads",
+        type=int,
+        default=None,
+        help="torch.set_num_threads for the whole run, GEMM peak included (default: torch's)",
+    )
     p.add_argument("--progress", action="store_true", help="progress bars while preprocessing")
     args = p.parse_args(argv)
+    if args.threads is not None:
+        import torch
+
+        torch.set_num_threads(args.threads)
+        # The RSS subprocess inherits the setting through OMP_NUM_THREADS.
+        os.environ["OMP_NUM_THREADS"] = str(args.threads)
     make = BenchSettings.quick if args.quick else BenchSettings.full
     settings = make(cache_dir=args.cache_dir, progress=args.progress)
 

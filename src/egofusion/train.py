@@ -260,8 +260,16 @@ def train(cfg: DictConfig) -> float:
     if cfg.get("degrade"):
         from egofusion.evaluation import robustness
 
-        robustness.run(cfg, trainer, module, datamodule, run_dir, list(cfg.degrade), metrics,
-                       model=model_name(cfg))
+        robustness.run(
+            cfg,
+            trainer,
+            module,
+            datamodule,
+            run_dir,
+            list(cfg.degrade),
+            metrics,
+            model=model_name(cfg),
+        )
     _log_hparams(cfg, trainer, metrics, best_val)
     _update_latest_link(run_dir)
     _print_summary(metrics, run_dir)

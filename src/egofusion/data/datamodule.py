@@ -50,7 +50,8 @@ def split_frames(
 
     ``chunk > 1`` splits contiguous blocks of ``chunk`` samples instead of single ones (for
     windows). About ``round(val_fraction * blocks)`` blocks go to validation, at least one when
-    ``val_fraction > 0`` and there are two or more blocks. Deterministic in ``seed``.
+    ``val_fraction > 0`` and there are two or more blocks; a trailing block shorter than
+    ``chunk`` stays in training. Deterministic in ``seed``.
     """
     if not 0.0 <= val_fraction < 1.0:
         raise ValueError(f"val_fraction={val_fraction}: expected 0 <= val_fraction < 1")
@@ -61,9 +62,14 @@ def split_frames(
     if val_fraction > 0 and n_val == 0 and n_blocks >= 2:
         n_val = 1
     n_val = min(n_val, max(n_blocks - 1, 0))
+    # A trailing partial block (fewer than `chunk` samples) holds no whole window, so it is
+    # never drawn for validation while full blocks exist: otherwise a short sequence whose
+    # only val block is that one gets no validation window at all.
+    n_full = n_frames // chunk
+    candidates = n_full if 0 < n_full < n_blocks else n_blocks
     rng = np.random.default_rng(seed)
     val_blocks = np.zeros(n_blocks, dtype=bool)
-    val_blocks[rng.permutation(n_blocks)[:n_val]] = True
+    val_blocks[rng.permutation(candidates)[:n_val]] = True
     is_val = np.repeat(val_blocks, chunk)[:n_frames]
     idx = np.arange(n_frames)
     return idx[~is_val], idx[is_val]

@@ -48,6 +48,9 @@ class DeepVO(nn.Module):
         width: multiplier of the conv channels (1.0 = FlowNetS widths; e.g. 0.25 for CPU).
         pair_rgb: must be True; accepted so the model config can also tell the data module to
             serve ``rgb_next`` (``conf/fusion/deepvo.yaml`` holds both in one group).
+        input_modalities: the modalities the data module must load; RGB only (the config
+            uses it so that ``fusion=deepvo`` neither caches flow/depth nor drops sequences
+            without LiDAR).
     """
 
     modalities: tuple[str, ...] = ("rgb",)
@@ -62,8 +65,13 @@ class DeepVO(nn.Module):
         conv_dropout: float = 0.2,
         width: float = 1.0,
         pair_rgb: bool = True,
+        input_modalities: tuple[str, ...] | list[str] = ("rgb",),
     ) -> None:
         super().__init__()
+        if list(input_modalities) != ["rgb"]:
+            raise ValueError(
+                f"DeepVO reads RGB frame pairs only; got modalities {input_modalities}"
+            )
         if not pair_rgb:
             raise ValueError("DeepVO needs consecutive frame pairs: pair_rgb must be true")
         self.pair_rgb = True

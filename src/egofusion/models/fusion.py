@@ -275,7 +275,8 @@ class LateFusion(_FusionBase):
             {name: head(in_features=enc.out_features) for name, enc in self.encoders.items()}
         )
         self.confidences: nn.ModuleDict | None = None
-        if combine == "learned":
+        # With one branch a softmax weight is always 1: confidence layers would never learn.
+        if combine == "learned" and len(self.encoders) > 1:
             self.confidences = nn.ModuleDict()
             for name, enc in self.encoders.items():
                 layer = nn.Linear(enc.out_features, 3)

@@ -96,7 +96,8 @@ class EgomotionModule(pl.LightningModule):
         scale = lambda p: self.target_mean + self.target_std * p  # noqa: E731
         return out._replace(
             pose=scale(out.pose),
-            branch_poses=None if out.branch_poses is None
+            branch_poses=None
+            if out.branch_poses is None
             else {k: scale(v) for k, v in out.branch_poses.items()},
         )
 

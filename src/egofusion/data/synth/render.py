@@ -13,12 +13,13 @@ from dataclasses import dataclass
 
 import numpy as np
 import trimesh
-from trimesh.ray.ray_pyembree import RayMeshIntersector
+from embreex import rtcore_scene
+from embreex.mesh_construction import TriangleMesh
 
 from egofusion.data.kitti import Calibration
 from egofusion.data.synth.rig import camera_rays, lidar_directions, pixel_rays
 from egofusion.data.synth.scene import MovingCars, StaticScene
-from egofusion.data.synth.textures import FaceAttributes, shade_points
+from egofusion.data.synth.textures import FaceAttributes, road_coordinate_map, shade_points
 
 __all__ = ["Hits", "FrameRender", "SequenceRenderer"]
 
@@ -50,15 +51,35 @@ class FrameRender:
 
 
 class _Target:
-    """A mesh with its Embree scene and attributes (static scene or a frame's cars)."""
+    """A mesh with its Embree scene and attributes (static scene or a frame's cars).
+
+    The Embree scene is built directly with embreex (trimesh's wrapper copies, re-normalises
+    and re-indexes every batch of rays, which cost about a fifth of a frame); vertices are
+    shifted to the mesh's corner before the float32 conversion, as trimesh does.
+    """
 
     def __init__(self, mesh: trimesh.Trimesh, attrs: FaceAttributes) -> None:
         self.mesh = mesh
         self.attrs = attrs
-        self.rays = RayMeshIntersector(mesh)
         self.triangles = mesh.triangles
         self.normals = mesh.face_normals
         self.plane_d = np.einsum("ij,ij->i", self.triangles[:, 0], self.normals)
+        self.sd_map = road_coordinate_map(self.triangles, attrs.sd)
+        self._shift = mesh.vertices.min(axis=0)
+        self._scene = rtcore_scene.EmbreeScene()
+        TriangleMesh(
+            scene=self._scene,
+            vertices=(mesh.vertices - self._shift).astype(np.float32),
+            indices=np.asarray(mesh.faces, dtype=np.int32),
+        )
+
+    def _run(self, origins: np.ndarray, dirs: np.ndarray, query: str = "INTERSECT") -> np.ndarray:
+        o = (origins - self._shift).astype(np.float32)
+        return self._scene.run(o, dirs.astype(np.float32), query=query)
+
+    def occluded(self, origins: np.ndarray, dirs: np.ndarray) -> np.ndarray:
+        """``(n,)`` bool: the ray from each origin along its direction hits something."""
+        return self._run(origins, dirs, "OCCLUDED") != -1
 
     def cast(
         self, origins: np.ndarray, dirs: np.ndarray
@@ -67,12 +88,14 @@ class _Target:
 
         ``dirs`` must be unit vectors. Embree (float32) finds the face; the hit itself is the
         float64 intersection of the ray with that face's plane, as trimesh's
-        ``return_locations`` does, without its per-call copies.
+        ``return_locations`` does.
         """
         n = len(dirs)
         dist = np.full(n, np.inf)
         tri = np.full(n, -1, np.int64)
-        idx_tri, idx_ray = self.rays.intersects_id(origins, dirs, multiple_hits=False)
+        prim = self._run(origins, dirs)
+        idx_ray = np.flatnonzero(prim >= 0)
+        idx_tri = prim[idx_ray].astype(np.int64)
         nrm = self.normals[idx_tri]
         o = origins[idx_ray]
         d = dirs[idx_ray]
@@ -163,6 +186,7 @@ class SequenceRenderer:
                 up,
                 self.octaves,
                 need_rgb,
+                sd_map=target.sd_map,
             )
             refl[mask] = r
             if need_rgb:
@@ -208,10 +232,10 @@ class SequenceRenderer:
                 k = sel[lit]
                 o = hits.point[k] + 0.02 * n[lit]
                 sdir = np.broadcast_to(light.sun_dir, o.shape)
-                blocked = self.static.rays.intersects_any(o, sdir)
+                blocked = self.static.occluded(o, sdir)
                 cars = self._cars_at(i)
                 if cars is not None:
-                    blocked |= cars.rays.intersects_any(o, sdir)
+                    blocked |= cars.occluded(o, sdir)
                 lam[np.flatnonzero(lit)[blocked]] = 0.0
             rgb[sel] = albedo * (light.ambient + lam[:, None] * light.sun_color)
         ss2 = self.ss * self.ss

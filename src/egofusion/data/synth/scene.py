@@ -45,9 +45,11 @@ _CROSS = np.array(
     + [(7.5, 0.15), (10.0, 0.15), (10.0, -0.35)]
 )
 _ROAD_POINTS = slice(3, 3 + len(_ROAD_D))  # cross-section points on the carriageway
-_BANDS = [Material.SIDEWALK, Material.SIDEWALK, Material.KERB] + [Material.ASPHALT] * (
-    len(_ROAD_D) - 1
-) + [Material.KERB, Material.SIDEWALK, Material.SIDEWALK]
+_BANDS = (
+    [Material.SIDEWALK, Material.SIDEWALK, Material.KERB]
+    + [Material.ASPHALT] * (len(_ROAD_D) - 1)
+    + [Material.KERB, Material.SIDEWALK, Material.SIDEWALK]
+)
 _COLORS = {
     Material.ASPHALT: (0.30, 0.30, 0.31), Material.SIDEWALK: (0.56, 0.54, 0.50),
     Material.KERB: (0.66, 0.65, 0.62), Material.GRASS: (0.22, 0.38, 0.14),
@@ -384,11 +386,7 @@ def build_scene(
         value_noise(sd_pts, 1.1, seed + 12) - 0.5
     )
     height[:, _ROAD_POINTS] += rough.reshape(M, -1)
-    V = (
-        P[:, None, :]
-        + left[:, None, :] * _CROSS[None, :, 0:1]
-        + u[:, None, :] * height[:, :, None]
-    )
+    V = P[:, None, :] + left[:, None, :] * _CROSS[None, :, 0:1] + u[:, None, :] * height[:, :, None]
     sd = np.stack(np.broadcast_arrays(s[:, None], _CROSS[None, :, 0]), axis=-1)  # (M, nc, 2)
     i, j = np.meshgrid(np.arange(M - 1), np.arange(nc - 1), indexing="ij")
     v00, v10, v01, v11 = i * nc + j, (i + 1) * nc + j, i * nc + j + 1, (i + 1) * nc + j + 1
@@ -411,7 +409,11 @@ def build_scene(
     dist, near = tree.query(np.stack([X.ravel(), Z.ravel()], -1))
     # Gentle undulation away from the road (none under the sidewalks): terrain relief.
     relief = np.clip((dist - 14.0) / 25.0, 0.0, 1.0) * (
-        0.9 * (value_noise(np.stack([X.ravel(), Z.ravel(), np.zeros(X.size)], -1), 0.06, seed + 13) - 0.5)
+        0.9
+        * (
+            value_noise(np.stack([X.ravel(), Z.ravel(), np.zeros(X.size)], -1), 0.06, seed + 13)
+            - 0.5
+        )
     )
     Y = -(traj.road_h[near] - 0.12 + relief)
     GV = np.stack([X.ravel(), Y, Z.ravel()], -1)

@@ -14,7 +14,15 @@ from enum import IntEnum
 
 import numpy as np
 
-__all__ = ["Material", "REFLECTANCE", "FaceAttributes", "value_noise", "fbm", "shade_points"]
+__all__ = [
+    "Material",
+    "REFLECTANCE",
+    "FaceAttributes",
+    "value_noise",
+    "fbm",
+    "shade_points",
+    "road_coordinate_map",
+]
 
 
 class Material(IntEnum):
@@ -100,28 +108,33 @@ def _hash01(ix: np.ndarray, iy: np.ndarray, iz: np.ndarray, seed: int) -> np.nda
 
 
 def value_noise(p: np.ndarray, freq: float, seed: int = 0) -> np.ndarray:
-    """Smooth value noise in [0, 1] at points ``p (n, 3)`` (m) with ``freq`` cells per metre."""
+    """Smooth value noise in [0, 1] at points ``p (n, 3)`` (m) with ``freq`` cells per metre.
+
+    The lattice hash is uint32; the smoothstep weights and the trilinear blend run in float32
+    (the noise needs no more, and it is about 3x faster than float64 weights per corner).
+    """
     q = p * freq
     i = np.floor(q)
-    f = q - i
-    w = f * f * (3.0 - 2.0 * f)
-    i = i.astype(np.int64)
+    f = (q - i).astype(np.float32)
+    w = f * f * (np.float32(3.0) - np.float32(2.0) * f)
+    i = i.astype(np.int64).astype(np.uint32)  # wraps negatives, as the hash wants
     # Per-axis hashed lattice coordinates; corners combine them with xor and one final mix.
-    ax = [((i[:, k] + c).astype(np.uint32) * _PRIMES[k]) for k in range(3) for c in (0, 1)]
+    ax = [(i[:, k] * _PRIMES[k], (i[:, k] + np.uint32(1)) * _PRIMES[k]) for k in range(3)]
     s = np.uint32(seed * 0x27D4EB2D & 0xFFFFFFFF)
-    out = np.zeros(len(p))
+    corner = []  # the 8 corner values, order (dx, dy, dz)
     for dx in (0, 1):
-        wx = w[:, 0] if dx else 1 - w[:, 0]
         for dy in (0, 1):
-            wxy = wx * (w[:, 1] if dy else 1 - w[:, 1])
-            hxy = ax[dx] ^ ax[2 + dy] ^ s
+            hxy = ax[0][dx] ^ ax[1][dy] ^ s
             for dz in (0, 1):
-                h = hxy ^ ax[4 + dz]
+                h = hxy ^ ax[2][dz]
                 h ^= h >> np.uint32(15)
                 h *= np.uint32(0x2C1B3C6D)
                 h ^= h >> np.uint32(13)
-                out += (wxy * (w[:, 2] if dz else 1 - w[:, 2])) * h * (1.0 / 4294967296.0)
-    return out
+                corner.append(h.astype(np.float32))
+    wx, wy, wz = w[:, 0], w[:, 1], w[:, 2]
+    cz = [corner[k] + wz * (corner[k + 1] - corner[k]) for k in (0, 2, 4, 6)]
+    cy = [cz[0] + wy * (cz[1] - cz[0]), cz[2] + wy * (cz[3] - cz[2])]
+    return ((cy[0] + wx * (cy[1] - cy[0])) * np.float32(1.0 / 4294967296.0)).astype(np.float64)
 
 
 def fbm(p: np.ndarray, freq: float, octaves: int, seed: int = 0) -> np.ndarray:
@@ -151,6 +164,28 @@ def _barycentric_sd(points: np.ndarray, tris: np.ndarray, sd: np.ndarray) -> np.
     return wa[:, None] * sd[:, 0] + wb[:, None] * sd[:, 1] + wc[:, None] * sd[:, 2]
 
 
+def road_coordinate_map(triangles: np.ndarray, sd: np.ndarray) -> np.ndarray:
+    """Per-face affine map of points to road coordinates: ``(F, 4, 2)``, rows 0-2 the linear
+    part and row 3 the offset, so that ``sd(p) = p @ A[:3] + A[3]`` on each face.
+
+    The same barycentric interpolation as ``_barycentric_sd``, folded once per mesh instead of
+    per hit. Faces without road coordinates (all corners zero) map to zero.
+    """
+    a, b, c = triangles[:, 0], triangles[:, 1], triangles[:, 2]
+    v0, v1 = b - a, c - a
+    d00, d01, d11 = (v0 * v0).sum(1), (v0 * v1).sum(1), (v1 * v1).sum(1)
+    det = d00 * d11 - d01 * d01
+    den = np.where(np.abs(det) > 1e-12, det, 1.0)[:, None]
+    gb = (d11[:, None] * v0 - d01[:, None] * v1) / den  # wb = (p - a) . gb
+    gc = (d00[:, None] * v1 - d01[:, None] * v0) / den  # wc = (p - a) . gc
+    lin = (
+        gb[:, :, None] * (sd[:, 1] - sd[:, 0])[:, None, :]
+        + gc[:, :, None] * (sd[:, 2] - sd[:, 0])[:, None, :]
+    )  # (F, 3, 2)
+    off = sd[:, 0] - np.einsum("fi,fij->fj", a, lin)
+    return np.concatenate([lin, off[:, None, :]], axis=1)
+
+
 def _lane_paint(s: np.ndarray, d: np.ndarray) -> np.ndarray:
     """Lane markings from road coordinates: dashed centre line at d=1.75, solid edge lines."""
     centre = (np.abs(d - 1.75) < 0.08) & (np.mod(s, 9.0) < 3.0)
@@ -166,11 +201,13 @@ def shade_points(
     up: np.ndarray,
     octaves: int = 4,
     need_rgb: bool = True,
+    sd_map: np.ndarray | None = None,
 ) -> tuple[np.ndarray | None, np.ndarray]:
     """Albedo ``(n, 3)`` (None if not ``need_rgb``) and reflectance ``(n,)`` at hit points.
 
     ``points (n, 3)`` world, ``tri_idx (n,)`` faces of the mesh whose corners are
-    ``triangles (F, 3, 3)`` and attributes ``attrs``; ``up (3,)`` world up.
+    ``triangles (F, 3, 3)`` and attributes ``attrs``; ``up (3,)`` world up; ``sd_map`` the
+    mesh's ``road_coordinate_map`` (computed per call if None).
     """
     n = len(points)
     mat = attrs.material[tri_idx].astype(np.int64)
@@ -184,9 +221,13 @@ def shade_points(
     need_sd = road | side
     if need_sd.any():
         sdv = np.zeros((n, 2))
-        sdv[need_sd] = _barycentric_sd(
-            points[need_sd], triangles[tri_idx[need_sd]], attrs.sd[tri_idx[need_sd]]
-        )
+        if sd_map is None:
+            sdv[need_sd] = _barycentric_sd(
+                points[need_sd], triangles[tri_idx[need_sd]], attrs.sd[tri_idx[need_sd]]
+            )
+        else:
+            A = sd_map[tri_idx[need_sd]]
+            sdv[need_sd] = np.einsum("ni,nij->nj", points[need_sd], A[:, :3]) + A[:, 3]
         paint[road] = _lane_paint(sdv[road, 0], sdv[road, 1])
         refl[paint] = PAINT_REFLECTANCE
     fac = mat == Material.FACADE

@@ -303,7 +303,9 @@ def _body_motion(t: np.ndarray, seed: int, seq_id: str) -> tuple[np.ndarray, np.
         freq = rng.uniform(0.5, 2.0, 3)
         w = np.array([0.6, 0.3, 0.1])
         phase = rng.uniform(0, 2 * np.pi, 3)
-        out.append(np.deg2rad(amp_deg) * (w * np.sin(2 * np.pi * freq * t[:, None] + phase)).sum(-1))
+        out.append(
+            np.deg2rad(amp_deg) * (w * np.sin(2 * np.pi * freq * t[:, None] + phase)).sum(-1)
+        )
     return out[0], out[1]
 
 
