@@ -207,12 +207,6 @@ def test_kiss_icp_on_tiny_synthetic_world_contract(tiny_world, tmp_path):
     assert np.abs(T[:, 0, 3]).max() < 0.5 * T[-1, 2, 3]
 
 
-@pytest.mark.xfail(
-    strict=False,
-    reason="the tiny world is nearly translation-invariant for ICP (flat ground and facades "
-    "parallel to the road, sampled on the same LiDAR rings every frame): KISS-ICP recovers "
-    "about half the motion; without the ground points (z > -1.4 m) it is within 2 %",
-)
 def test_kiss_icp_on_tiny_synthetic_world_accuracy(tiny_world, tmp_path):
     seq = open_sequence(tiny_world, "00")
     gt = seq.poses

@@ -101,3 +101,28 @@ def test_lidar_flow_matches_dis_flow():
             f"median |flow| {np.median(np.linalg.norm(pred, axis=1)):.2f} px"
         )
     assert max(epes) <= 1.0, epes
+
+
+@pytest.mark.parametrize("seq", ["00", "04"])
+def test_kiss_icp_recovers_the_path(seq):
+    """(c) LiDAR odometry works on the world: KISS-ICP recovers the driven path length within
+    10 % and most frame-to-frame steps within 10 %. Guards against the corridor degeneracy
+    (flat ground and facades parallel to the road, sampled on the same rings every frame)
+    that made "no motion" a perfect ICP fit in the first version of the world."""
+    pytest.importorskip("kiss_icp")
+    from egofusion.evaluation.baselines import kiss_icp_poses
+
+    world = build_sequence(seq, "default", seed=0, n_frames=40)
+    scans = [world.renderer.render_lidar(i)[0] for i in range(40)]
+    T = kiss_icp_poses(scans, world.calib.T_cam0_velo)
+    gt = world.trajectory.T_w_cam0
+    step_gt = np.diff(gt[:, :3, 3], axis=0)
+    step = np.diff(T[:, :3, 3], axis=0)
+    path_gt = np.linalg.norm(step_gt, axis=1).sum()
+    path = np.linalg.norm(step, axis=1).sum()
+    rel_step = np.linalg.norm(step - step_gt, axis=1) / np.linalg.norm(step_gt, axis=1)
+    print(
+        f"seq {seq}: path {path:.2f} m of {path_gt:.2f} m, median step error {np.median(rel_step):.3f}"
+    )
+    assert abs(path / path_gt - 1.0) < 0.10, (path, path_gt)
+    assert np.median(rel_step) < 0.10, rel_step

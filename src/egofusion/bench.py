@@ -191,7 +191,7 @@ class BenchSettings:
             cpu_scan_azimuth=100,
             train_batches=4,
             warmup_batches=1,
-            repeats=2,
+            repeats=1,
             flops_repeats=1,
             prep_repeats=1,
             latency_repeats=2,

@@ -27,6 +27,7 @@ from egofusion.train import (
     build_module,
     evaluate_and_write,
     model_name,
+    quiet_lightning,
 )
 
 log = logging.getLogger("egofusion.eval")
@@ -67,6 +68,7 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
     if not cfg.get("ckpt_path"):
         raise ValueError("eval.py needs ckpt_path=<run>/checkpoints/best.ckpt")
     run_dir = Path(HydraConfig.get().runtime.output_dir)
+    quiet_lightning()
     ckpt = load_checkpoint(cfg.ckpt_path)
     cfg = merge_model_config(cfg, ckpt["egofusion_config"])
     pl.seed_everything(int(cfg.seed), workers=True)

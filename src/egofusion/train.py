@@ -229,6 +229,18 @@ def _update_latest_link(run_dir: Path) -> None:
         pass
 
 
+def quiet_lightning() -> None:
+    """Route Lightning's messages through Hydra's log handlers only (no doubled lines)."""
+    import warnings
+
+    for name in ("lightning.pytorch", "lightning.fabric", "lightning_fabric", "pytorch_lightning"):
+        logger = logging.getLogger(name)
+        logger.handlers.clear()
+        logger.propagate = True
+    warnings.filterwarnings("ignore", message=r".*isinstance\(treespec, LeafSpec\).*")
+    warnings.filterwarnings("ignore", message=r".*does not have many workers.*")
+
+
 def train(cfg: DictConfig) -> float:
     """Run one training job from a composed config; returns ``optimized_metric``."""
     import lightning.pytorch as pl
@@ -238,6 +250,7 @@ def train(cfg: DictConfig) -> float:
     from egofusion.training.pruning import make_pruning_callback
 
     run_dir = Path(HydraConfig.get().runtime.output_dir)
+    quiet_lightning()
     pl.seed_everything(int(cfg.seed), workers=True)
     datamodule = build_datamodule(cfg)
     module = build_module(cfg)

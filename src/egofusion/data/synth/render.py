@@ -250,14 +250,20 @@ class SequenceRenderer:
         dirs = self.lidar_dirs @ T_w_velo[:3, :3].T
         hits = self.cast(i, T_w_velo[:3, 3], dirs)
         sel = np.flatnonzero(hits.dist <= self.lidar_range)
-        _, refl = self._material(i, hits, sel, need_rgb=False)
         if self.lidar_min_return > 0 and sel.size:
             # A return needs enough echo: reflectance * cos(incidence) / range^2 (Lambertian
             # target) above the detector's threshold, so dark ground at grazing incidence
-            # fades out at a few tens of metres while walls answer to the full range.
+            # fades out at a few tens of metres while walls answer to the full range. Rays
+            # too weak even at reflectance 1 are dropped before shading (same result, cheaper).
             cos_inc = np.abs(np.einsum("ij,ij->i", self._normals(i, hits, sel, dirs), dirs[sel]))
-            strong = refl * cos_inc >= self.lidar_min_return * hits.dist[sel] ** 2
+            need = self.lidar_min_return * hits.dist[sel] ** 2
+            maybe = cos_inc >= need
+            sel, cos_inc, need = sel[maybe], cos_inc[maybe], need[maybe]
+            _, refl = self._material(i, hits, sel, need_rgb=False)
+            strong = refl * cos_inc >= need
             sel, refl = sel[strong], refl[strong]
+        else:
+            _, refl = self._material(i, hits, sel, need_rgb=False)
         xyz = self.lidar_dirs[sel] * hits.dist[sel, None]
         scan = np.concatenate([xyz, refl[:, None]], axis=1).astype(np.float32)
         return scan, hits.dynamic[sel]

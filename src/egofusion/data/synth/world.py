@@ -85,7 +85,8 @@ def build_sequence(
     renderer = SequenceRenderer(
         scene=scene, cars=cars, T_w_cam0=traj.T_w_cam0, times=traj.times, s_ego=traj.s,
         calib=calib, image_size=size, supersample=p.supersample, lidar_azimuth=p.lidar_azimuth,
-        lidar_range=p.lidar_range, lidar_min_return=p.lidar_min_return, shadows=p.shadows, texture_octaves=p.texture_octaves,
+        lidar_range=p.lidar_range, lidar_min_return=p.lidar_min_return, shadows=p.shadows,
+        texture_octaves=p.texture_octaves,
     )  # fmt: skip
     return SequenceWorld(seq_id, p, traj, scene, cars, calib, size, renderer)
 
