@@ -2,3 +2,6 @@ _target_: torch.optim.AdamW
 _partial_: true
 lr: 1.0e-4
 weight_decay: 1.0e-2
+# One fused kernel for the whole update: on CPU the per-tensor (foreach) AdamW step
+# took 218 ms of a 530 ms training step at the default preset, the fused one 46 ms.
+fused: true

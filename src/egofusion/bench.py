@@ -459,16 +459,26 @@ def _plain_rate(model, batches, warmup: int) -> dict[str, float]:
     loss_fn = _loss()
     optimizer = _optimizer_factory()(params=model.parameters())
     model.train()
-    n, t0 = 0, None
+    n, starts = 0, []
     t_start = time.perf_counter()
     for i, batch in enumerate(_batch_loader(batches)):
-        if i == warmup:
-            t0 = time.perf_counter()
-        _train_step(model, loss_fn, optimizer, batch)
-        if t0 is not None:
+        if i >= warmup:
+            starts.append(time.perf_counter())  # batch fetched, as Lightning's batch_start
             n += batch["target"].shape[0]
+        _train_step(model, loss_fn, optimizer, batch)
     t_end = time.perf_counter()
-    return {"samples_per_s": n / (t_end - t0), "wall_s": t_end - t_start}
+    return _rates(n, starts, t_end, t_start)
+
+
+def _rates(n: int, starts: list[float], t_end: float, t_start: float) -> dict[str, Any]:
+    """Samples/s over the timed batches, and the per-batch periods (start to next start)."""
+    periods = [b - a for a, b in zip(starts, starts[1:] + [t_end], strict=True)]
+    return {
+        "samples_per_s": n / (t_end - starts[0]),
+        "periods_s": periods,
+        "batch_size": n / len(starts),
+        "wall_s": t_end - t_start,
+    }
 
 
 def _lightning_rate(model, batches, warmup: int) -> dict[str, float]:
@@ -480,18 +490,18 @@ def _lightning_rate(model, batches, warmup: int) -> dict[str, float]:
         """Times batches ``warmup..end`` the way the plain loop does (batch fetched -> done)."""
 
         def __init__(self) -> None:
-            self.t0: float | None = None
+            self.starts: list[float] = []
             self.t1 = 0.0
             self.n = 0
 
         def on_train_batch_start(self, trainer, pl_module, batch, batch_idx):
-            if batch_idx == warmup:
-                self.t0 = time.perf_counter()
+            if batch_idx >= warmup:
+                self.starts.append(time.perf_counter())
+                self.n += batch["target"].shape[0]
 
         def on_train_batch_end(self, trainer, pl_module, outputs, batch, batch_idx):
             if batch_idx >= warmup:
                 self.t1 = time.perf_counter()
-                self.n += batch["target"].shape[0]
 
     module = EgomotionModule(model=model, loss=_loss(), optimizer=_optimizer_factory())
     timer = StepTimer()
@@ -512,7 +522,7 @@ def _lightning_rate(model, batches, warmup: int) -> dict[str, float]:
     t_start = time.perf_counter()
     trainer.fit(module, train_dataloaders=_batch_loader(batches))
     t_end = time.perf_counter()
-    return {"samples_per_s": timer.n / (timer.t1 - timer.t0), "wall_s": t_end - t_start}
+    return _rates(timer.n, timer.starts, timer.t1, t_start) | {"wall_s": t_end - t_start}
 
 
 def measure_lightning_over_plain(s: BenchSettings) -> dict[str, Any]:
@@ -538,14 +548,21 @@ def measure_lightning_over_plain(s: BenchSettings) -> dict[str, Any]:
                 model = copy.deepcopy(init)
                 fn = _plain_rate if name == "plain" else _lightning_rate
                 out.append(fn(model, batches, s.warmup_batches))
-    p = _median(x["samples_per_s"] for x in plain)
-    lt = _median(x["samples_per_s"] for x in light)
+    # Headline: batch size over the median per-batch period, pooled over the repetitions; a
+    # burst of load from another process then spoils a few periods, not a whole repetition.
+    p = s.batch_size / _median(t for x in plain for t in x["periods_s"])
+    lt = s.batch_size / _median(t for x in light for t in x["periods_s"])
+    p_tot = _median(x["samples_per_s"] for x in plain)
+    l_tot = _median(x["samples_per_s"] for x in light)
     ratios = [a["samples_per_s"] / b["samples_per_s"] for a, b in zip(light, plain, strict=True)]
     return {
         "lightning_over_plain": _ratio(lt, p),
         "lightning_samples_per_s": lt,
         "plain_samples_per_s": p,
-        "per_repeat_ratio": [round(x, 4) for x in ratios],
+        "lightning_over_plain_total_time": _ratio(l_tot, p_tot),
+        "per_repeat_ratio_total_time": [round(x, 4) for x in ratios],
+        "lightning_periods_s": [[round(t, 4) for t in x["periods_s"]] for x in light],
+        "plain_periods_s": [[round(t, 4) for t in x["periods_s"]] for x in plain],
         "lightning_over_plain_wall": _ratio(
             _median(x["wall_s"] for x in plain), _median(x["wall_s"] for x in light)
         ),
@@ -729,6 +746,7 @@ def _paper_loader(s: BenchSettings, entry) -> dict[str, Any]:
     then, as the CPU-preset cache is after its warm-up pass, so both sides measure decode,
     normalisation, ColorJitter and collation rather than the disk.
     """
+    import torch
     from torch.utils.data import DataLoader
 
     from egofusion.data.datasets import FrameDataset, compute_norm_stats
@@ -745,8 +763,6 @@ def _paper_loader(s: BenchSettings, entry) -> dict[str, Any]:
     )
     runs = {}
     for workers in s.loader_workers:
-        import torch
-
         loader = DataLoader(
             ds,
             batch_size=s.batch_size,

@@ -38,7 +38,7 @@ import os
 import time
 import warnings
 from collections.abc import Callable, Iterable, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import Future, ProcessPoolExecutor, ThreadPoolExecutor, as_completed
 from dataclasses import asdict, dataclass
 from multiprocessing import get_context
 from pathlib import Path
@@ -304,6 +304,17 @@ def _make_flow(config: PrepConfig) -> Callable[[np.ndarray, np.ndarray], np.ndar
     )
 
 
+def _store_flow(
+    i: int, pending: Future, flow: np.ndarray, stats: np.ndarray, window: tuple[slice, slice]
+) -> None:
+    """Crop, store as float16 and summarise the flow of pair (i, i+1) once it is computed."""
+    f = pending.result()  # (H, W, 2) float32 pixels, computed on the full frame for context
+    fi = np.asarray(f[window], dtype=np.float16).transpose(2, 0, 1)  # (2, h, w)
+    flow[i] = fi
+    for a in range(2):
+        stats[i, a] = _frame_stats(fi[a])
+
+
 def _frame_stats(x: np.ndarray) -> np.ndarray:
     """``(5,)`` (count, sum, sumsq, min, max) of ``x`` in float64; min/max are +-inf when empty."""
     x = x.astype(np.float64).ravel()
@@ -423,13 +434,22 @@ def build_sequence_cache(
     P2_crop, T_cam0_velo = T_crop_img @ seq.calib.P2, seq.calib.T_cam0_velo
 
     degradation = config.degradation
-    prev = None
-    with _progress(progress) as bar:
+
+    # Optical flow dominates preprocessing; OpenCV releases the GIL, so one worker thread
+    # computes the flow of pair (t-1, t) while this thread reads frame t+1, projects its
+    # depth and writes the arrays (one thread keeps the flow object single-user).
+    prev, pending = None, None
+    with _progress(progress) as bar, ThreadPoolExecutor(max_workers=1) as flow_pool:
         task = bar.add_task(f"prep {seq.seq_id} ({seq.root.name})", total=n)
         for i in range(n):
             img = seq.image(i)  # (H, W, 3) uint8
             if degradation is not None:
                 img = degradation.apply_image(img, i)
+            if flow is not None and prev is not None:
+                submitted = flow_pool.submit(flow_fn, prev, img)
+                if pending is not None:
+                    _store_flow(*pending, flow, flow_stats, (rows, cols))
+                pending = (i - 1, submitted)
             rgb[i] = img[rows, cols].transpose(2, 0, 1)
             if depth is not None:
                 scan = seq.scan(i)
@@ -440,14 +460,10 @@ def build_sequence_cache(
                 depth[i, 0] = di
                 valid = di[di > 0]
                 depth_stats[i] = _frame_stats(valid)
-            if flow is not None and prev is not None:
-                f = flow_fn(prev, img)  # (H, W, 2) float32 pixels, full frame for context
-                fi = np.asarray(f[rows, cols], dtype=np.float16).transpose(2, 0, 1)
-                flow[i - 1] = fi
-                for a in range(2):
-                    flow_stats[i - 1, a] = _frame_stats(fi[a])
             prev = img
             bar.advance(task)
+        if pending is not None:
+            _store_flow(*pending, flow, flow_stats, (rows, cols))
 
     for arr in arrays.values():
         arr.flush()
