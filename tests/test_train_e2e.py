@@ -125,3 +125,33 @@ def test_same_seed_deterministic_mode_gives_identical_metrics(tiny_cache_dir, tm
         )
         results.append((run_dir / "metrics.json").read_text())
     assert results[0] == results[1]
+
+
+def test_nan_loss_stops_with_a_clear_message(tiny_cache_dir, tmp_path):
+    run_dir = tmp_path / "nan"
+    proc = run_train([*tiny_overrides(tiny_cache_dir, run_dir), "loss.w_tr=nan"], cwd=tmp_path)
+    log = (run_dir / "train.log").read_text() + proc.stderr
+    assert "Stopped: train loss became nan" in log
+    assert not (run_dir / "metrics.json").exists()
+
+
+def test_main_returns_inf_for_a_non_finite_loss(tiny_cache_dir, tmp_path):
+    from hydra import compose, initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+    from hydra.core.hydra_config import HydraConfig
+    from omegaconf import open_dict
+
+    from egofusion.train import CONFIG_DIR, train
+
+    GlobalHydra.instance().clear()
+    with initialize_config_dir(config_dir=CONFIG_DIR, version_base="1.3"):
+        cfg = compose(
+            "config",
+            overrides=[o for o in tiny_overrides(tiny_cache_dir, tmp_path) if "hydra." not in o]
+            + ["loss.w_tr=nan", "encoder=test_tiny"],
+            return_hydra_config=True,
+        )
+    with open_dict(cfg):
+        cfg.hydra.runtime.output_dir = str(tmp_path)
+    HydraConfig.instance().set_config(cfg)
+    assert train(cfg) == float("inf")

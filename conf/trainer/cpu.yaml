@@ -4,7 +4,7 @@ _target_: lightning.pytorch.Trainer
 accelerator: cpu
 devices: 1
 precision: 32-true
-max_epochs: 12
+max_epochs: 16
 deterministic: false
 log_every_n_steps: 10
 gradient_clip_val: null

@@ -1,0 +1,65 @@
+"""Slow tier: every study in sweeps/study runs at the tiny preset and the report has one row
+per configuration."""
+
+from __future__ import annotations
+
+import csv
+import subprocess
+import sys
+
+import pytest
+from test_train_e2e import run_train, tiny_overrides
+
+pytestmark = pytest.mark.slow
+
+STUDIES = {"optimizer": 2, "batch_size": 3, "fusion": 3, "modality": 3}
+
+
+def study_overrides(cache_dir, sweep_dir):
+    base = [o for o in tiny_overrides(cache_dir, sweep_dir) if not o.startswith("hydra.run.dir")]
+    return [
+        *base,
+        f"hydra.sweep.dir={sweep_dir}",
+        "trainer.max_epochs=1",
+        "encoder=test_tiny",
+        "evaluation.baselines=[mean_motion]",
+    ]
+
+
+@pytest.mark.parametrize("study,configurations", sorted(STUDIES.items()))
+def test_study_runs_and_reports_one_row_per_configuration(
+    study, configurations, tiny_cache_dir, tmp_path
+):
+    sweep_dir = tmp_path / study
+    run_train([f"+study={study}", *study_overrides(tiny_cache_dir, sweep_dir)], cwd=tmp_path)
+    jobs = [p for p in sweep_dir.iterdir() if (p / "metrics.json").is_file()]
+    assert len(jobs) == configurations
+    proc = subprocess.run(
+        [sys.executable, "-m", "egofusion.report", str(sweep_dir)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    with open(sweep_dir / "report.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == configurations
+    assert (sweep_dir / "report.md").is_file()
+    assert (sweep_dir / "report_plots" / "loss_curves.png").is_file()
+
+
+def test_robustness_study(tiny_cache_dir, tmp_path):
+    run_dir = tmp_path / "robustness"
+    run_train(
+        [
+            "+study=robustness",
+            *tiny_overrides(tiny_cache_dir, run_dir),
+            "trainer.max_epochs=1",
+            "encoder=test_tiny",
+            "evaluation.baselines=[mean_motion]",
+        ],
+        cwd=tmp_path,
+    )
+    table = (run_dir / "robustness.csv").read_text()
+    for key in ("clean", "brightness_contrast", "noise", "blur", "depth_noise"):
+        assert key in table
