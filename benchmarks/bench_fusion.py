@@ -21,7 +21,6 @@ from hydra import compose, initialize_config_dir
 from hydra.core.global_hydra import GlobalHydra
 from hydra.utils import instantiate
 
-import egofusion.train  # noqa: F401  (registers the config resolver)
 from egofusion.models.loss import PoseLoss
 
 CONF = str(Path(__file__).resolve().parents[1] / "conf")

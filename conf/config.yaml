@@ -51,9 +51,6 @@ evaluation:
   test_ckpt: best
 
 hydra:
-  # The studies in sweeps/study/ (`python train.py +study=optimizer`).
-  searchpath:
-    - file://${egofusion_repo:}/sweeps
   run:
     dir: outputs/${now:%Y-%m-%d}/${now:%H-%M-%S}
   sweep:

@@ -43,8 +43,8 @@ ENCODER_FEATURES = {
     "test_tiny": 16,
 }
 SMALL_CNN_FLOW_DEPTH = (
-    "fusion.branch_encoders={flow_depth: {_target_: egofusion.models.encoders.build_encoder, "
-    "_partial_: true, name: small_cnn}}"
+    "+fusion.branch_encoders.flow_depth={_target_: egofusion.models.encoders.build_encoder, "
+    "_partial_: true, name: small_cnn}"
 )
 SHARED_HEAD = "fusion.head._target_=egofusion.models.heads.SharedHead"
 

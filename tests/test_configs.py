@@ -10,8 +10,6 @@ from hydra.core.global_hydra import GlobalHydra
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import open_dict
 
-import egofusion.train  # noqa: F401  (registers the resolver conf/config.yaml uses)
-
 CONF = Path(__file__).resolve().parents[1] / "conf"
 GROUPS = [
     "data",

@@ -5,7 +5,8 @@ modalities: ${data.modalities}
 # paper: RGB | flow+depth ; per_modality: RGB | flow | depth
 grouping: paper
 encoder: ${encoder}
-# Per-branch encoder overrides, e.g. {flow_depth: {_target_: ..., name: small_cnn}}.
+# Per-branch encoder overrides, e.g.
+# '+fusion.branch_encoders.flow_depth={_target_: egofusion.models.encoders.build_encoder, _partial_: true, name: small_cnn}'
 branch_encoders: {}
 head:
   _target_: egofusion.models.heads.PerDofHeads

@@ -22,9 +22,6 @@ log = logging.getLogger("egofusion.train")
 
 REPO_DIR = Path(__file__).resolve().parents[2]
 CONFIG_DIR = str(REPO_DIR / "conf")
-# conf/config.yaml finds the studies in sweeps/ through this resolver, from any working folder.
-if not OmegaConf.has_resolver("egofusion_repo"):
-    OmegaConf.register_new_resolver("egofusion_repo", lambda: str(REPO_DIR))
 METRIC_KEYS = ("t_rel", "r_rel", "ate", "rpe_trans", "rpe_rot")
 
 

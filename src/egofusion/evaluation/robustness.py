@@ -54,7 +54,9 @@ def run(
         overlays[s]["clean"] = _read_clean_trajectory(run_dir, s)
     for deg in degradations:
         log.info("Robustness: %s (flow and depth recomputed from the degraded data)", deg.key)
-        degraded = hydra.utils.instantiate(cfg.data, test_degradation=deg, _convert_="all")
+        degraded = hydra.utils.instantiate(cfg.data, _convert_="all")
+        # Set after construction: Hydra would turn the dataclass into a plain dict.
+        degraded.test_degradation = deg
         trainer.test(module, datamodule=degraded, verbose=False)
         predictions = module.test_predictions()
         metrics = write_evaluation(

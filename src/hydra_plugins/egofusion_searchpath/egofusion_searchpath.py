@@ -1,0 +1,26 @@
+"""Hydra SearchPathPlugin: the studies in ``<repo>/sweeps`` become the config group ``study``.
+
+A plugin (rather than ``hydra.searchpath`` in conf/config.yaml) because eval.yaml composes
+config.yaml, and Hydra only accepts ``hydra.searchpath`` in the primary config.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from hydra.core.config_search_path import ConfigSearchPath
+from hydra.plugins.search_path_plugin import SearchPathPlugin
+
+REPO = Path(__file__).resolve().parents[3]
+
+
+class EgofusionSearchPathPlugin(SearchPathPlugin):
+    def manipulate_search_path(self, search_path: ConfigSearchPath) -> None:
+        conf = (REPO / "conf").resolve()
+        sweeps = REPO / "sweeps"
+        ours = any(
+            elem.path and Path(elem.path.removeprefix("file://")).resolve() == conf
+            for elem in search_path.get_path()
+        )
+        if ours and sweeps.is_dir():
+            search_path.append(provider="egofusion-sweeps", path=f"file://{sweeps}")
