@@ -51,6 +51,7 @@ def build_module(cfg: DictConfig):
         monitor="val/loss",
         aux_loss_weight=float(cfg.get("aux_loss_weight", 0.0)),
         channels_last=bool(cfg.get("channels_last", False)),
+        compile=bool(cfg.get("compile", False)),
         config=OmegaConf.to_container(cfg, resolve=True),
     )
 

@@ -41,6 +41,7 @@ class EgomotionModule(pl.LightningModule):
         aux_loss_weight: weight of each branch's own loss when the model returns branch poses
             (late fusion).
         channels_last: convert 4-D image inputs to channels_last memory format.
+        compile: run the network through ``torch.compile`` (``compile=true``).
         config: the resolved run configuration, stored in every checkpoint.
         scale_outputs: map the network's raw outputs through the training targets' mean and
             standard deviation (``pose = mean + std * raw``). The heads then regress
@@ -61,6 +62,7 @@ class EgomotionModule(pl.LightningModule):
         channels_last: bool = False,
         config: Mapping[str, Any] | None = None,
         scale_outputs: bool = True,
+        compile: bool = False,
     ) -> None:
         super().__init__()
         self.scale_outputs = scale_outputs
@@ -80,6 +82,9 @@ class EgomotionModule(pl.LightningModule):
         self._val_sum, self._val_count = 0.0, 0
         if channels_last:
             self.model = self.model.to(memory_format=torch.channels_last)
+        # torch.compile'd view of the network, kept out of the module tree so that checkpoints
+        # keep the plain parameter names (loadable with or without compile).
+        self.__dict__["_network"] = torch.compile(self.model) if compile else self.model
 
     # ------------------------------------------------------------------ forward and loss
     def forward(self, batch: Mapping[str, torch.Tensor]) -> PoseOutput:
@@ -90,7 +95,7 @@ class EgomotionModule(pl.LightningModule):
                 else v
                 for k, v in batch.items()
             }
-        out = self.model(batch)
+        out = self.__dict__["_network"](batch)
         if not self.scale_outputs:
             return out
         scale = lambda p: self.target_mean + self.target_std * p  # noqa: E731
