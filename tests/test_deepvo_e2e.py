@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import test_train_e2e as e2e
 
 REPO = Path(__file__).resolve().parents[1]
 CONF = REPO / "conf"
@@ -25,20 +26,8 @@ DEEPVO_SMALL = ["fusion=deepvo", "fusion.window=2", "fusion.lstm_hidden=32", "fu
 
 
 def tiny_overrides(cache_dir: Path, run_dir: Path) -> list[str]:
-    return [
-        "data.preset=tiny",
-        f"data.cache_dir={cache_dir}",
-        "data.batch_size=4",
-        "data.num_workers=0",
-        "data.persistent_workers=false",
-        "trainer.max_epochs=2",
-        "trainer.limit_train_batches=2",
-        "trainer.limit_val_batches=1",
-        "trainer.log_every_n_steps=1",
-        # kiss_icp is covered by test_train_e2e; mean_motion is the baseline checked here.
-        "evaluation.baselines=[mean_motion]",
-        f"hydra.run.dir={run_dir}",
-    ]
+    # kiss_icp is covered by test_train_e2e; mean_motion is the baseline checked here.
+    return [*e2e.tiny_overrides(cache_dir, run_dir), "evaluation.baselines=[mean_motion]"]
 
 
 @pytest.fixture(scope="module")

@@ -41,6 +41,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
 
+from egofusion.atomic import atomic_write_text
 from egofusion.evaluation.tables import COLUMNS
 from egofusion.metrics.odometry import METRIC_KEYS
 
@@ -683,17 +684,6 @@ class Report:
         return [r for r in self.runs if not r.complete]
 
 
-def _atomic_write_text(path: Path, text: str) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}-", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="") as f:
-            f.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
 def _slug(text: str) -> str:
     return "".join(c if c.isalnum() or c in "-_." else "_" for c in text)
 
@@ -745,8 +735,8 @@ def write_report(
         figures["Test rpe_trans and t_rel per group (std over seeds)"] = fig
 
     csv_path, md_path = out / "report.csv", out / "report.md"
-    _atomic_write_text(csv_path, summary.to_csv(index=False, lineterminator="\n"))
-    _atomic_write_text(
+    atomic_write_text(csv_path, summary.to_csv(index=False, lineterminator="\n"))
+    atomic_write_text(
         md_path, _markdown(root, out, runs, keys, bool(group_by), groups, summary, figures)
     )
     return Report(root, out, runs, keys, summary, md_path, csv_path, figures)

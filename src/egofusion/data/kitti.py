@@ -23,15 +23,15 @@ import math
 import os
 import re
 import struct
-import tempfile
 import warnings
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import cv2
 import numpy as np
 
+from egofusion.atomic import atomic_write, atomic_write_text
 from egofusion.geometry import poses_from_kitti_rows, poses_to_kitti_rows
 
 __all__ = [
@@ -298,26 +298,6 @@ def read_image(path: PathLike) -> np.ndarray:
 # --------------------------------------------------------------------------- writers
 
 
-def _atomic_write(path: PathLike, write: Callable[[Path], None]) -> Path:
-    """Write via a temp file in the same folder, then ``os.replace``: readers never see halves."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    tmp_path = Path(tmp)
-    try:
-        write(tmp_path)
-        os.replace(tmp_path, path)
-    except BaseException:
-        tmp_path.unlink(missing_ok=True)
-        raise
-    return path
-
-
-def _atomic_text(path: PathLike, text: str) -> Path:
-    return _atomic_write(path, lambda p: p.write_text(text))
-
-
 def _fmt_row(values: Iterable[float], fmt: str = "%.12e") -> str:
     return " ".join(fmt % v for v in values)
 
@@ -344,7 +324,7 @@ def write_calib(
         lines.append(f"S: {calib.scale:.12e}")
     for k, v in (extra or {}).items():
         lines.append(f"{k}: {_fmt_row(np.ravel(np.asarray(v, dtype=np.float64)))}")
-    return _atomic_text(path, "\n".join(lines) + "\n")
+    return atomic_write_text(path, "\n".join(lines) + "\n")
 
 
 def write_poses(path: PathLike, T_w_cam: np.ndarray) -> Path:
@@ -358,13 +338,13 @@ def write_poses(path: PathLike, T_w_cam: np.ndarray) -> Path:
         raise ValueError(f"poses must be (N, 4, 4), (N, 3, 4) or (N, 12), got {T.shape}")
     if not np.all(np.isfinite(rows)):
         raise ValueError(f"poses for {path} contain non-finite values")
-    return _atomic_text(path, "".join(_fmt_row(r) + "\n" for r in rows))
+    return atomic_write_text(path, "".join(_fmt_row(r) + "\n" for r in rows))
 
 
 def write_times(path: PathLike, times: np.ndarray) -> Path:
     """Write ``times.txt``, one timestamp (s) per line in KITTI's ``%.6e``."""
     t = np.asarray(times, dtype=np.float64).reshape(-1)
-    return _atomic_text(path, "".join(f"{v:.6e}\n" for v in t))
+    return atomic_write_text(path, "".join(f"{v:.6e}\n" for v in t))
 
 
 def write_velodyne(path: PathLike, points: np.ndarray) -> Path:
@@ -375,7 +355,7 @@ def write_velodyne(path: PathLike, points: np.ndarray) -> Path:
     if pts.shape[1] == 3:
         pts = np.concatenate([pts, np.zeros((pts.shape[0], 1), np.float32)], axis=1)
     data = np.ascontiguousarray(pts, dtype="<f4").tobytes()
-    return _atomic_write(path, lambda p: p.write_bytes(data))
+    return atomic_write(path, lambda p: p.write_bytes(data))
 
 
 def write_image(path: PathLike, rgb: np.ndarray) -> Path:
@@ -387,7 +367,7 @@ def write_image(path: PathLike, rgb: np.ndarray) -> Path:
     if not ok:
         raise OSError(f"{path}: PNG encoding failed")
     data = buf.tobytes()
-    return _atomic_write(path, lambda p: p.write_bytes(data))
+    return atomic_write(path, lambda p: p.write_bytes(data))
 
 
 # --------------------------------------------------------------------------- sequences

@@ -15,26 +15,24 @@ from __future__ import annotations
 import json
 import logging
 import math
-import os
-import tempfile
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from egofusion.geometry import integrate_targets, poses_to_kitti_rows
+from egofusion.atomic import atomic_write_text
+from egofusion.data.kitti import write_poses
+from egofusion.geometry import integrate_targets
 from egofusion.metrics.odometry import evaluate_trajectory, summarise
 
 log = logging.getLogger(__name__)
 
-__all__ = ["write_json_atomic", "write_trajectory", "evaluate_methods", "write_evaluation"]
+__all__ = ["write_json_atomic", "evaluate_methods", "write_evaluation"]
 
 
 def write_json_atomic(obj: Any, path: Path) -> None:
-    """Write JSON through a temporary file and a rename, so a kill never leaves half a file."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
+    """Write JSON (NaN/inf as null) through a temporary file and a rename."""
 
     def clean(x: Any) -> Any:
         if isinstance(x, dict):
@@ -47,20 +45,7 @@ def write_json_atomic(obj: Any, path: Path) -> None:
             return None
         return x
 
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    with os.fdopen(fd, "w") as f:
-        json.dump(clean(obj), f, indent=2, sort_keys=False)
-    os.replace(tmp, path)
-
-
-def write_trajectory(T_w_cam: np.ndarray, path: Path) -> None:
-    """Write ``(N, 4, 4)`` poses as a KITTI poses file (12 numbers a line), atomically."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    with os.fdopen(fd, "w") as f:
-        np.savetxt(f, poses_to_kitti_rows(T_w_cam), fmt="%.12e")
-    os.replace(tmp, path)
+    atomic_write_text(path, json.dumps(clean(obj), indent=2) + "\n")
 
 
 def evaluate_methods(
@@ -114,7 +99,7 @@ def write_evaluation(
                 f"but the ground truth has {len(gt[seq])}"
             )
         trajectories[model_name][seq] = traj
-        write_trajectory(traj, run_dir / prefix / "predictions" / f"{seq}.txt")
+        write_poses(run_dir / prefix / "predictions" / f"{seq}.txt", traj)
     for name, per_seq in baselines.items():
         trajectories[name] = {s: t for s, t in per_seq.items() if s in relative_predictions}
 

@@ -11,12 +11,12 @@ from __future__ import annotations
 
 import math
 import os
-import tempfile
 from collections.abc import Mapping
 from pathlib import Path
 
 import pandas as pd
 
+from egofusion.atomic import atomic_write_text
 from egofusion.metrics.odometry import METRIC_KEYS, summarise
 
 __all__ = [
@@ -152,23 +152,12 @@ def to_markdown(df: pd.DataFrame, best: str | None = "min", floatfmt: str = ".3f
     return "\n".join(lines) + "\n"
 
 
-def _atomic_write_text(path: Path, text: str) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}-", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="") as f:
-            f.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
 def _write(df: pd.DataFrame, out_dir: PathLike, stem: str, best: str | None) -> tuple[Path, Path]:
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     md, csv = out_dir / f"{stem}.md", out_dir / f"{stem}.csv"
-    _atomic_write_text(md, to_markdown(df, best=best))
-    _atomic_write_text(csv, df.to_csv(lineterminator="\n"))
+    atomic_write_text(md, to_markdown(df, best=best))
+    atomic_write_text(csv, df.to_csv(lineterminator="\n"))
     return md, csv
 
 
