@@ -15,8 +15,10 @@ pytestmark = pytest.mark.slow
 STUDIES = {"optimizer": 2, "batch_size": 3, "fusion": 3, "modality": 3}
 
 
-def study_overrides(cache_dir, sweep_dir):
+def study_overrides(cache_dir, sweep_dir, study):
     base = [o for o in tiny_overrides(cache_dir, sweep_dir) if not o.startswith("hydra.run.dir")]
+    if study == "batch_size":  # a command-line value would win over the study's sweep
+        base = [o for o in base if not o.startswith("data.batch_size")]
     return [
         *base,
         f"hydra.sweep.dir={sweep_dir}",
@@ -31,7 +33,7 @@ def test_study_runs_and_reports_one_row_per_configuration(
     study, configurations, tiny_cache_dir, tmp_path
 ):
     sweep_dir = tmp_path / study
-    run_train([f"+study={study}", *study_overrides(tiny_cache_dir, sweep_dir)], cwd=tmp_path)
+    run_train([f"+study={study}", *study_overrides(tiny_cache_dir, sweep_dir, study)], cwd=tmp_path)
     jobs = [p for p in sweep_dir.iterdir() if (p / "metrics.json").is_file()]
     assert len(jobs) == configurations
     proc = subprocess.run(
