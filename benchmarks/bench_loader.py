@@ -26,6 +26,7 @@ from pathlib import Path
 
 import torch
 
+from egofusion.bench import loader_pass
 from egofusion.data.cache import build_caches
 from egofusion.data.datamodule import EgoMotionDataModule
 
@@ -46,15 +47,6 @@ def _dm(args, num_workers: int) -> EgoMotionDataModule:
     )
 
 
-def _pass(loader, max_batches: int | None) -> tuple[int, float]:
-    n, t0 = 0, time.perf_counter()
-    for i, batch in enumerate(loader):
-        n += batch["target"].shape[0]
-        if max_batches is not None and i + 1 >= max_batches:
-            break
-    return n, time.perf_counter() - t0
-
-
 def measure_loader(args, num_workers: int) -> dict:
     dm = _dm(args, num_workers)
     with warnings.catch_warnings():
@@ -64,10 +56,10 @@ def measure_loader(args, num_workers: int) -> dict:
         prep_wall = time.perf_counter() - t0
         dm.setup("fit")
     loader = dm.train_dataloader()
-    _pass(loader, args.max_batches)  # warm-up: worker start, page cache
+    loader_pass(loader, args.max_batches)  # warm-up: worker start, page cache
     rates, passes = [], []
     for _ in range(args.passes):
-        n, dt = _pass(loader, args.max_batches)
+        n, dt = loader_pass(loader, args.max_batches)
         rates.append(n / dt)
         passes.append({"samples": n, "seconds": round(dt, 4)})
     entries = dm.entries.values()

@@ -680,8 +680,8 @@ def measure_flops(s: BenchSettings, gemm_gflops: float) -> dict[str, Any]:
 # --------------------------------------------------------------------------- 2. loader
 
 
-def _pass(loader, max_batches: int | None) -> tuple[int, float]:
-    # As benchmarks/bench_loader.py::_pass: samples and seconds of one pass.
+def loader_pass(loader, max_batches: int | None) -> tuple[int, float]:
+    """Samples and seconds of one pass over ``loader`` (at most ``max_batches`` batches)."""
     n, t0 = 0, time.perf_counter()
     for i, batch in enumerate(loader):
         n += batch["target"].shape[0]
@@ -691,10 +691,10 @@ def _pass(loader, max_batches: int | None) -> tuple[int, float]:
 
 
 def _loader_rate(loader, passes: int, max_batches: int | None) -> dict[str, Any]:
-    _pass(loader, max_batches)  # warm-up: worker start, page cache
+    loader_pass(loader, max_batches)  # warm-up: worker start, page cache
     rates, samples = [], []
     for _ in range(passes):
-        n, dt = _pass(loader, max_batches)
+        n, dt = loader_pass(loader, max_batches)
         rates.append(n / dt)
         samples.append(n)
     return {"samples_per_s": _median(rates), "passes": passes, "samples_per_pass": samples}
