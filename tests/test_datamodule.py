@@ -345,3 +345,11 @@ def test_datamodule_max_frames_per_sequence(root, tmp_path):
     assert len(dm.splits["train"]) + len(dm.splits["val"]) == 2 * 4
     assert _seen(dm.test_dataloader()) == [(s, t) for s in ("09", "10") for t in range(4)]
     assert all(e.n_frames == 5 and not e.has_depth for e in dm.entries.values())
+
+
+def test_sequence_ids_from_the_command_line_are_two_digits():
+    from egofusion.data.datamodule import EgoMotionDataModule
+
+    dm = EgoMotionDataModule(train_sequences=[0, "04"], test_sequences=[9, 10, "10b"])
+    assert dm.train_sequences_requested == ["00", "04"]
+    assert dm.test_sequences_requested == ["09", "10", "10b"]

@@ -75,6 +75,12 @@ def split_frames(
     return idx[~is_val], idx[is_val]
 
 
+def _sequence_id(seq: str | int) -> str:
+    """KITTI's two-digit id: the command line turns ``[9,10]`` into ints, ``"09"`` stays."""
+    text = str(seq)
+    return f"{int(text):02d}" if text.isdigit() else text
+
+
 def _seq_seed(seed: int, seq: str) -> int:
     # Per-sequence seed that does not depend on which other sequences are present.
     return zlib.crc32(f"{seed}:{seq}".encode())
@@ -159,8 +165,8 @@ class EgoMotionDataModule(L.LightningDataModule):
         self.preset = preset
         self.synth_seed = synth_seed
         self.cache_dir = cache_dir
-        self.train_sequences_requested = [str(s) for s in train_sequences]
-        self.test_sequences_requested = [str(s) for s in test_sequences]
+        self.train_sequences_requested = [_sequence_id(s) for s in train_sequences]
+        self.test_sequences_requested = [_sequence_id(s) for s in test_sequences]
         self.val_fraction = val_fraction
         self.modalities = list(modalities)
         self.batch_size = batch_size
