@@ -7,7 +7,7 @@ import warnings
 
 import numpy as np
 import pytest
-from kitti_factory import write_kitti_sequence
+from egofusion.testing.kitti_fixture import write_kitti_sequence
 
 from egofusion.data import cache as cache_mod
 from egofusion.data.cache import (

@@ -7,7 +7,7 @@ import shutil
 import numpy as np
 import pytest
 import torch
-from kitti_factory import write_kitti_sequence
+from egofusion.testing.kitti_fixture import write_kitti_sequence
 
 from egofusion.data.cache import PrepConfig, build_caches, load_cache
 from egofusion.data.datamodule import EgoMotionDataModule, split_frames

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from kitti_factory import KITTI_T_CAM0_VELO, _texture, kitti_calibration
+from egofusion.testing.kitti_fixture import KITTI_T_CAM0_VELO, _texture, kitti_calibration
 
 from egofusion.data.crop import crop, eigen_crop_box
 from egofusion.data.depth import project_lidar

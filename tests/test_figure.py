@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from kitti_factory import write_kitti_sequence
+from egofusion.testing.kitti_fixture import write_kitti_sequence
 
 from egofusion.data.figure import flow_to_rgb, main, make_figure
 from egofusion.data.kitti import read_image
