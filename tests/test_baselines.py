@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from egofusion.testing.kitti_fixture import KITTI_T_CAM0_VELO, write_kitti_sequence
 
 from egofusion.data.kitti import KittiFormatError, open_sequence, write_velodyne
 from egofusion.evaluation import baselines
@@ -17,6 +16,7 @@ from egofusion.evaluation.baselines import (
     run_kiss_icp,
 )
 from egofusion.geometry import se3_inverse
+from egofusion.testing.kitti_fixture import KITTI_T_CAM0_VELO, write_kitti_sequence
 
 # --------------------------------------------------------------------------- mean motion
 

@@ -7,7 +7,6 @@ import warnings
 
 import numpy as np
 import pytest
-from egofusion.testing.kitti_fixture import write_kitti_sequence
 
 from egofusion.data import cache as cache_mod
 from egofusion.data.cache import (
@@ -24,6 +23,7 @@ from egofusion.data.depth import project_lidar
 from egofusion.data.flow import FlowEstimator
 from egofusion.data.kitti import MissingLidarWarning, open_sequence
 from egofusion.geometry import relative_targets
+from egofusion.testing.kitti_fixture import write_kitti_sequence
 
 SIZE = (155, 47)  # (W, H) of the synthetic presets; Eigen crop at scale 0.125 is 144x27
 SCALE = 0.125

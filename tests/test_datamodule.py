@@ -7,7 +7,6 @@ import shutil
 import numpy as np
 import pytest
 import torch
-from egofusion.testing.kitti_fixture import write_kitti_sequence
 
 from egofusion.data.cache import PrepConfig, build_caches, load_cache
 from egofusion.data.datamodule import EgoMotionDataModule, split_frames
@@ -19,6 +18,7 @@ from egofusion.data.datasets import (
     compute_norm_stats,
 )
 from egofusion.data.kitti import MissingLidarWarning
+from egofusion.testing.kitti_fixture import write_kitti_sequence
 
 SIZE = (155, 47)
 SCALE = 0.125

@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from egofusion.testing.kitti_fixture import KITTI_T_CAM0_VELO, _texture, kitti_calibration
 
 from egofusion.data.crop import crop, eigen_crop_box
 from egofusion.data.depth import project_lidar
 from egofusion.data.flow import FlowEstimator, FlowWeightsMissing, compute_flow
 from egofusion.geometry import se3_inverse
+from egofusion.testing.kitti_fixture import KITTI_T_CAM0_VELO, _texture, kitti_calibration
 
 # ---------------------------------------------------------------------------- depth
 

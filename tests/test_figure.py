@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from egofusion.testing.kitti_fixture import write_kitti_sequence
 
 from egofusion.data.figure import flow_to_rgb, main, make_figure
 from egofusion.data.kitti import read_image
+from egofusion.testing.kitti_fixture import write_kitti_sequence
 
 
 def test_make_figure_writes_png(tmp_path):

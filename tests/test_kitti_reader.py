@@ -4,10 +4,14 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from egofusion.testing.kitti_fixture import KITTI_T_CAM0_VELO, kitti_calibration, write_kitti_sequence
 
 from egofusion.data import kitti
 from egofusion.data.kitti import KittiFormatError, open_sequence
+from egofusion.testing.kitti_fixture import (
+    KITTI_T_CAM0_VELO,
+    kitti_calibration,
+    write_kitti_sequence,
+)
 
 
 @pytest.fixture
