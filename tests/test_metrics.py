@@ -9,12 +9,15 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+from egofusion.constants import METRIC_KEYS
 from egofusion.geometry import integrate_targets, se2_to_se3
 from egofusion.metrics import (
+    RPE_STAT_KEYS,
     ate,
     evaluate_trajectory,
     rpe,
     rpe_per_pair,
+    rpe_statistics,
     segment_errors,
     summarise,
     t_rel_r_rel,
@@ -281,7 +284,8 @@ def test_rpe_of_identical_trajectories_is_zero():
 def test_evaluate_trajectory_returns_plain_floats():
     gt, pred = random_trajectory_pair(300, seed=4)
     m = evaluate_trajectory(gt, pred)
-    assert list(m) == ["t_rel", "r_rel", "ate", "rpe_trans", "rpe_rot"]
+    assert list(m)[:5] == ["t_rel", "r_rel", "ate", "rpe_trans", "rpe_rot"] == list(METRIC_KEYS)
+    assert list(m) == [*METRIC_KEYS, *RPE_STAT_KEYS]
     assert all(type(v) is float for v in m.values())
     assert m["t_rel"] == pytest.approx(t_rel_r_rel(gt, pred)[0])
     assert m["rpe_trans"] == pytest.approx(rpe(gt, pred)[0])
@@ -327,3 +331,124 @@ def test_summarise_is_nan_aware():
     assert "mean" not in per_seq  # input untouched
     again = summarise(out)  # an existing mean is recomputed, not averaged in
     assert again["mean"]["ate"] == pytest.approx(4.0)
+
+
+# ------------------------------------------------------------------------------ RPE statistics
+
+
+def test_rpe_statistics_of_the_per_pair_errors():
+    gt, pred = random_trajectory_pair(301, seed=5)
+    trans, rot = rpe_per_pair(gt, pred)
+    m = evaluate_trajectory(gt, pred)
+    assert RPE_STAT_KEYS == (
+        "rpe_trans_median",
+        "rpe_trans_std",
+        "rpe_trans_max",
+        "rpe_rot_median",
+        "rpe_rot_std",
+        "rpe_rot_max",
+    )
+    for name, err in (("trans", trans), ("rot", rot)):
+        assert m[f"rpe_{name}"] == pytest.approx(float(np.mean(err)), rel=1e-12)
+        assert m[f"rpe_{name}_median"] == pytest.approx(float(np.median(err)), rel=1e-12)
+        assert m[f"rpe_{name}_std"] == pytest.approx(float(np.std(err)), rel=1e-12)
+        assert m[f"rpe_{name}_max"] == float(err.max())
+        assert m[f"rpe_{name}_median"] <= m[f"rpe_{name}_max"] and m[f"rpe_{name}_std"] > 0
+    assert rpe_statistics(gt, pred) == {k: m[k] for k in RPE_STAT_KEYS}
+
+
+# ------------------------------------------------------------------------------ real pose files
+
+
+def off_orthonormal(T: np.ndarray, seed: int) -> np.ndarray:
+    """Rotations perturbed by ~1e-6 and rounded to 6 significant digits, like a pose file."""
+    rng = np.random.default_rng(seed)
+    out = T.copy()
+    out[:, :3, :3] += rng.normal(0.0, 1e-6, (len(T), 3, 3))
+    out[:, :3, :] = np.array(
+        [[float(f"{v:.6g}") for v in row] for row in out[:, :3, :].reshape(-1, 12)]
+    ).reshape(-1, 3, 4)
+    return out
+
+
+def devkit_rpe(gt, pred):
+    """Plain-loop per-pair RPE with general inverses: the devkit's pose_error with a 1-frame step.
+
+    Returns the translation error, the rotation angle from atan2(|skew part|, trace part), the
+    devkit's acos of the trace, and the angle of the nearest rotation (polar decomposition): the
+    angle a slightly non-orthonormal matrix stands for, whatever formula is used on it.
+    """
+    trans, rot, rot_acos, rot_polar = [], [], [], []
+    for i in range(len(gt) - 1):
+        d_gt = np.linalg.inv(gt[i]) @ gt[i + 1]
+        d_pred = np.linalg.inv(pred[i]) @ pred[i + 1]
+        err = np.linalg.inv(d_pred) @ d_gt
+        trans.append(math.sqrt(err[0, 3] ** 2 + err[1, 3] ** 2 + err[2, 3] ** 2))
+        c = 0.5 * (err[0, 0] + err[1, 1] + err[2, 2] - 1.0)
+        w = (err[2, 1] - err[1, 2], err[0, 2] - err[2, 0], err[1, 0] - err[0, 1])
+        rot.append(math.degrees(math.atan2(0.5 * math.sqrt(sum(v * v for v in w)), c)))
+        rot_acos.append(math.degrees(math.acos(max(min(c, 1.0), -1.0))))
+        U, _, Vt = np.linalg.svd(err[:3, :3])
+        rot_polar.append(math.degrees(np.linalg.norm(Rotation.from_matrix(U @ Vt).as_rotvec())))
+    return tuple(np.array(v) for v in (trans, rot, rot_acos, rot_polar))
+
+
+def test_off_orthonormal_poses_match_the_devkit():
+    gt, pred = random_trajectory_pair(1201, seed=11)
+    gt, pred = off_orthonormal(gt, 1), off_orthonormal(pred, 2)
+    R = gt[:, :3, :3]
+    ortho = np.abs(np.swapaxes(R, 1, 2) @ R - np.eye(3)).max()
+    assert 1e-7 < ortho < 1e-4  # as in real pose files, not exactly orthonormal
+    t_rel, r_rel = t_rel_r_rel(gt, pred)
+    brute_t, brute_r = devkit_brute_force(gt, pred)  # general inverses, the devkit's acos
+    assert t_rel == pytest.approx(brute_t, rel=1e-12)
+    assert r_rel == pytest.approx(brute_r, rel=1e-12)
+    trans, rot = rpe_per_pair(gt, pred)
+    ref_trans, ref_rot, ref_acos, ref_polar = devkit_rpe(gt, pred)
+    np.testing.assert_allclose(trans, ref_trans, rtol=1e-12)
+    np.testing.assert_allclose(rot, ref_rot, rtol=1e-12)
+    # Why atan2 and not the devkit's acos for the small per-frame angles: it stays within a few
+    # 1e-6 of the nearest rotation's angle, where acos of the trace is off by far more.
+    gap_ours = np.abs(rot - ref_polar).max()
+    gap_acos = np.abs(ref_acos - ref_polar).max()
+    assert gap_ours < 1e-4 * ref_polar.mean() and gap_acos > 10.0 * gap_ours
+
+
+def test_singular_rotation_block_is_an_error():
+    gt = straight_line(50)
+    bad = gt.copy()
+    bad[12, :3, :3] = 0.0
+    with pytest.raises(ValueError, match="pred pose 12 .*determinant"):
+        evaluate_trajectory(gt, bad)
+
+
+# ------------------------------------------------------------------------------ ATE alignment
+
+
+def curved_planar(n: int) -> np.ndarray:
+    k = np.arange(n - 1)
+    steps = np.stack(
+        [0.05 * np.sin(k / 9.0), np.full(n - 1, 1.0), 0.02 + 0.01 * np.sin(k / 25.0)], 1
+    )
+    return integrate_targets(steps)
+
+
+@pytest.mark.parametrize("align", ["se3", "sim3"])
+def test_planar_alignment_does_not_mirror(align):
+    gt = curved_planar(300)
+    mirrored = gt.copy()  # every yaw negated: the mirror image x -> -x of the path
+    mirrored[:, 0, 3] *= -1.0
+    mirrored[:, :3, :3] = se2_to_se3(
+        np.zeros(300), np.zeros(300), -np.arctan2(gt[:, 0, 2], gt[:, 2, 2])
+    )[:, :3, :3]
+    ate_none = ate(gt, mirrored, dof=3)
+    ate_aligned = ate(gt, mirrored, align=align, dof=3)
+    assert ate_none > 10.0
+    assert ate_aligned > 5.0, "a proper rotation in the plane cannot undo a mirror"
+    assert evaluate_trajectory(gt, mirrored, dof=3, align=align)["ate"] == ate_aligned
+    # a genuine rotation about the vertical axis (plus scale for sim3) is still undone
+    turn = se2_to_se3([3.0], [-2.0], [0.7])[0]
+    moved = turn @ gt
+    if align == "sim3":
+        moved[:, :3, 3] *= 0.6
+    assert ate(gt, moved, align=align, dof=3) < 1e-9

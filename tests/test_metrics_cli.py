@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from egofusion.geometry import poses_to_kitti_rows, se2_to_se3
-from egofusion.metrics import evaluate_trajectory
+from egofusion.metrics import RPE_STAT_KEYS, evaluate_trajectory
 from egofusion.metrics.cli import _read_poses_local, main, read_poses
 
 
@@ -36,8 +36,10 @@ def test_json_matches_evaluate_trajectory(tmp_path, capsys, dof, align):
     out = capsys.readouterr().out
     assert out.count("\n") == 1  # exactly one JSON object on one line
     got = json.loads(out)
-    assert list(got) == ["t_rel", "r_rel", "ate", "rpe_trans", "rpe_rot"]
+    assert list(got)[:5] == ["t_rel", "r_rel", "ate", "rpe_trans", "rpe_rot"]  # unchanged keys
+    assert list(got)[5:] == list(RPE_STAT_KEYS)  # then median, std and max of the per-pair RPE
     expected = evaluate_trajectory(read_poses(g), read_poses(p), dof=dof, align=align)
+    assert list(expected) == list(got)
     for key, value in expected.items():
         assert got[key] == pytest.approx(value, rel=1e-12)
 
@@ -67,8 +69,10 @@ def test_table_output(tmp_path, capsys):
     g, p = _write(tmp_path / "gt.txt", gt), _write(tmp_path / "pred.txt", pred)
     assert main([g, p]) == 0
     out = capsys.readouterr().out
-    for key in ("t_rel", "r_rel", "ate", "rpe_trans", "rpe_rot", "deg/100 m"):
+    for key in ("t_rel", "r_rel", "ate", "rpe_trans", "rpe_rot", "deg/100m", *RPE_STAT_KEYS):
         assert key in out
+    units = {ln.split()[0]: ln.split()[-1] for ln in out.splitlines() if ln.startswith("rpe_")}
+    assert units["rpe_rot_max"] == "deg" and units["rpe_trans_std"] == "m"
 
 
 def test_mismatched_files_fail_with_the_lengths(tmp_path, capsys):

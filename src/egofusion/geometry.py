@@ -15,6 +15,8 @@ import numpy as np
 __all__ = [
     "se3_inverse",
     "relative_se3",
+    "pose_inverse",
+    "relative_pose",
     "rotation_angle",
     "yaw_of",
     "wrap_angle",
@@ -29,7 +31,11 @@ __all__ = [
 
 
 def se3_inverse(T: np.ndarray) -> np.ndarray:
-    """Inverse of one ``(4, 4)`` or a stack ``(N, 4, 4)`` of rigid transforms."""
+    """Inverse of one ``(4, 4)`` or a stack ``(N, 4, 4)`` of rigid transforms.
+
+    Uses ``R^T``, so it is exact only for orthonormal rotations; poses read from files (written
+    with finite precision) are orthonormal to about 1e-7 only: see :func:`pose_inverse`.
+    """
     R = T[..., :3, :3]
     t = T[..., :3, 3:]
     Rt = np.swapaxes(R, -1, -2)
@@ -43,6 +49,21 @@ def se3_inverse(T: np.ndarray) -> np.ndarray:
 def relative_se3(T_a: np.ndarray, T_b: np.ndarray) -> np.ndarray:
     """``inv(T_a) @ T_b``: pose b expressed in frame a (broadcasts over stacks)."""
     return se3_inverse(T_a) @ T_b
+
+
+def pose_inverse(T: np.ndarray) -> np.ndarray:
+    """General matrix inverse of one ``(4, 4)`` pose or a stack ``(N, 4, 4)``.
+
+    The KITTI odometry devkit (evaluate_odometry.cpp, ``Matrix::inv``) inverts the poses as read,
+    whose rotations are orthonormal only to the precision they were written with; the metrics use
+    this inverse so that they reproduce the devkit on real pose files.
+    """
+    return np.linalg.inv(np.asarray(T, dtype=np.float64))
+
+
+def relative_pose(T_a: np.ndarray, T_b: np.ndarray) -> np.ndarray:
+    """``inv(T_a) @ T_b`` with the general inverse (:func:`pose_inverse`); broadcasts over stacks."""
+    return pose_inverse(T_a) @ T_b
 
 
 def rotation_angle(R: np.ndarray) -> np.ndarray:

@@ -2,12 +2,14 @@
 
 from egofusion.metrics.odometry import (
     METRIC_KEYS,
+    RPE_STAT_KEYS,
     SEGMENT_LENGTHS,
     Segment,
     ate,
     evaluate_trajectory,
     rpe,
     rpe_per_pair,
+    rpe_statistics,
     segment_errors,
     summarise,
     t_rel_r_rel,
@@ -17,12 +19,14 @@ from egofusion.metrics.odometry import (
 
 __all__ = [
     "METRIC_KEYS",
+    "RPE_STAT_KEYS",
     "SEGMENT_LENGTHS",
     "Segment",
     "ate",
     "evaluate_trajectory",
     "rpe",
     "rpe_per_pair",
+    "rpe_statistics",
     "segment_errors",
     "summarise",
     "t_rel_r_rel",

@@ -3,8 +3,9 @@
     egofusion-metrics GT.txt PRED.txt [--dof 3|6] [--json] [--align none|se3|sim3]
 
 Both files are KITTI poses files (12 numbers a line, 3x4 row-major ``T_w_cam0``). ``--json``
-prints exactly one JSON object ``{t_rel, r_rel, ate, rpe_trans, rpe_rot}`` (NaN as null);
-otherwise a small table. Exit status 0 on success, 2 on unreadable or inconsistent input.
+prints exactly one JSON object ``{t_rel, r_rel, ate, rpe_trans, rpe_rot}`` followed by the
+median, std and max of the per-pair RPE (``rpe_trans_median`` ... ``rpe_rot_max``), NaN as
+null; otherwise a small table. Exit status 0 on success, 2 on unreadable or inconsistent input.
 """
 
 from __future__ import annotations
@@ -19,10 +20,13 @@ from pathlib import Path
 
 import numpy as np
 
+from egofusion.constants import METRIC_KEYS, METRIC_UNITS
 from egofusion.geometry import poses_from_kitti_rows
-from egofusion.metrics.odometry import METRIC_KEYS, evaluate_trajectory
+from egofusion.metrics.odometry import RPE_STAT_KEYS, evaluate_trajectory
 
-UNITS = {"t_rel": "%", "r_rel": "deg/100 m", "ate": "m", "rpe_trans": "m", "rpe_rot": "deg"}
+OUTPUT_KEYS = (*METRIC_KEYS, *RPE_STAT_KEYS)
+# rpe_trans_median -> "m", rpe_rot_max -> "deg": each statistic has its mean's unit.
+UNITS = {**METRIC_UNITS, **{k: METRIC_UNITS[k.rsplit("_", 1)[0]] for k in RPE_STAT_KEYS}}
 
 
 def _read_poses_local(path: str | Path) -> np.ndarray:
@@ -89,10 +93,10 @@ def _parser() -> argparse.ArgumentParser:
 
 def _table(metrics: dict[str, float], gt: str, pred: str, dof: int, align: str) -> str:
     lines = [f"gt:   {gt}", f"pred: {pred}", f"dof={dof}  align={align}", ""]
-    for key in METRIC_KEYS:
+    for key in OUTPUT_KEYS:
         v = metrics[key]
         shown = "nan" if not math.isfinite(v) else f"{v:.6g}"
-        lines.append(f"{key:<10} {shown:>12}  {UNITS[key]}")
+        lines.append(f"{key:<16} {shown:>12}  {UNITS[key]}")
     return "\n".join(lines)
 
 
@@ -110,7 +114,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     for w in caught:  # to stderr, so --json output stays one clean object
         print(f"egofusion-metrics: warning: {w.message}", file=sys.stderr)
     if args.json:
-        out = {k: (metrics[k] if math.isfinite(metrics[k]) else None) for k in METRIC_KEYS}
+        out = {k: (metrics[k] if math.isfinite(metrics[k]) else None) for k in OUTPUT_KEYS}
         print(json.dumps(out, allow_nan=False))
     else:
         print(_table(metrics, args.gt, args.pred, args.dof, args.align))

@@ -10,6 +10,11 @@ devkit does; ``dof=3`` first projects both trajectories onto the road plane with
 :func:`egofusion.geometry.planar_project` (x, z, yaw about y), so height, pitch and roll errors
 do not count and path lengths are measured in the x-z plane. The dissertation evaluates the
 3 DoF it estimates (REFERENCE.md, ch. 4 intro).
+
+Poses are inverted with a general matrix inverse (:func:`egofusion.geometry.pose_inverse`), as
+the devkit does, not with ``R^T``: real pose files are orthonormal only to the precision they
+were written with (about 1e-7 in KITTI's), and on KITTI 00 against ORB-SLAM the ``R^T`` inverse
+moved r_rel by 0.09 %.
 """
 
 from __future__ import annotations
@@ -21,10 +26,12 @@ from typing import NamedTuple
 
 import numpy as np
 
-from egofusion.geometry import planar_project, relative_se3, rotation_angle, se3_inverse
+from egofusion.constants import METRIC_KEYS
+from egofusion.geometry import planar_project, pose_inverse, relative_pose, rotation_angle
 
 __all__ = [
     "METRIC_KEYS",
+    "RPE_STAT_KEYS",
     "SEGMENT_LENGTHS",
     "Segment",
     "validate_pair",
@@ -36,12 +43,14 @@ __all__ = [
     "ate",
     "rpe_per_pair",
     "rpe",
+    "rpe_statistics",
     "evaluate_trajectory",
     "summarise",
 ]
 
-# Keys of the dict returned by evaluate_trajectory, in the order of Table 4.2.
-METRIC_KEYS = ("t_rel", "r_rel", "ate", "rpe_trans", "rpe_rot")
+# evaluate_trajectory returns METRIC_KEYS (Table 4.2's order, egofusion.constants) and then
+# these spreads of the per-pair RPE errors (evo reports the same statistics).
+RPE_STAT_KEYS = tuple(f"rpe_{q}_{s}" for q in ("trans", "rot") for s in ("median", "std", "max"))
 # KITTI devkit evaluate_odometry.cpp: `float lengths[] = {100,200,300,400,500,600,700,800};`
 SEGMENT_LENGTHS = (100.0, 200.0, 300.0, 400.0, 500.0, 600.0, 700.0, 800.0)
 _ALIGNS = ("none", "se3", "sim3")
@@ -83,6 +92,14 @@ def validate_pair(
         if not np.allclose(T[:, 3, :], [0.0, 0.0, 0.0, 1.0], atol=1e-6):
             bad = int(np.flatnonzero(~np.isclose(T[:, 3, :], [0, 0, 0, 1], atol=1e-6).all(1))[0])
             raise ValueError(f"{name} pose {bad} is not homogeneous: last row must be [0, 0, 0, 1]")
+        det = np.linalg.det(T[:, :3, :3])
+        not_rot = np.abs(det - 1.0) > 1e-2
+        if not_rot.any():
+            bad = int(np.flatnonzero(not_rot)[0])
+            raise ValueError(
+                f"{name} pose {bad} has a rotation block with determinant {det[bad]:.6g}; "
+                "expected a rotation (determinant 1)"
+            )
         out.append(T)
     gt, pred = out
     if gt.shape[0] != pred.shape[0]:
@@ -144,9 +161,10 @@ def _segment_arrays(gt, pred, lengths, step):
     last = np.searchsorted(dist, dist[F] + L, side="right")
     keep = last < n
     F, L, last = F[keep], L[keep], last[keep]
-    delta_gt = relative_se3(gt[F], gt[last])  # inv(G_s) G_e
-    delta_pred = relative_se3(pred[F], pred[last])  # inv(P_s) P_e
-    E = se3_inverse(delta_pred) @ delta_gt  # devkit pose_error
+    # General inverses throughout, as the devkit's Matrix::inv (see the module docstring).
+    delta_gt = relative_pose(gt[F], gt[last])  # inv(G_s) G_e
+    delta_pred = relative_pose(pred[F], pred[last])  # inv(P_s) P_e
+    E = pose_inverse(delta_pred) @ delta_gt  # devkit pose_error
     t_err = np.linalg.norm(E[:, :3, 3], axis=1) / L
     r_err = rotation_angle(E[:, :3, :3]) / L  # devkit rotationError: acos(clip(0.5 (tr - 1)))
     return F, L, t_err, r_err
@@ -213,21 +231,28 @@ def t_rel_r_rel(
 def umeyama(
     src: np.ndarray, dst: np.ndarray, with_scale: bool = False
 ) -> tuple[np.ndarray, np.ndarray, float]:
-    """Least-squares ``(R, t, s)`` with ``dst ~ s R src + t`` for point sets ``(N, 3)``.
+    """Least-squares ``(R, t, s)`` with ``dst ~ s R src + t`` for point sets ``(N, d)``.
 
     Umeyama, "Least-squares estimation of transformation parameters between two point
-    patterns", TPAMI 1991 (eq. 40-42); the sign matrix S guards against reflections.
+    patterns", TPAMI 1991 (eq. 40-42). ``R`` is ``(d, d)`` and always a proper rotation
+    (det +1): the sign matrix S rules out reflections. Planar point sets must be fitted in their
+    plane (``d = 2``, as :func:`ate` does for ``dof=3``): in 3-D a half turn about an axis in the
+    plane is a proper rotation that mirrors the plane, and fits a mirrored trajectory exactly.
     """
     src = np.asarray(src, dtype=np.float64)
     dst = np.asarray(dst, dtype=np.float64)
+    if src.ndim != 2 or src.shape != dst.shape:
+        raise ValueError(
+            f"src and dst must be point sets (N, d) of one shape, got {src.shape}, {dst.shape}"
+        )
     mu_s, mu_d = src.mean(axis=0), dst.mean(axis=0)
     xs, xd = src - mu_s, dst - mu_d
-    n = src.shape[0]
-    sigma = xd.T @ xs / n  # (3, 3) cross-covariance
+    n, dim = src.shape
+    sigma = xd.T @ xs / n  # (d, d) cross-covariance
     U, d, Vt = np.linalg.svd(sigma)
-    S = np.eye(3)
+    S = np.eye(dim)
     if np.linalg.det(U) * np.linalg.det(Vt) < 0:
-        S[2, 2] = -1.0
+        S[-1, -1] = -1.0
     R = U @ S @ Vt
     if with_scale:
         var_s = (xs**2).sum() / n
@@ -240,22 +265,38 @@ def umeyama(
     return R, t, s
 
 
+# Road-plane coordinates (x, z) of the camera frame; y (down) is the vertical axis.
+_PLANE = [0, 2]
+
+
+def _ate(gt: np.ndarray, pred: np.ndarray, align: str, planar: bool) -> float:
+    g = relative_pose(gt[:1], gt)[:, :3, 3]
+    p = relative_pose(pred[:1], pred)[:, :3, 3]
+    if align != "none":
+        if planar:
+            # Fit a rotation about the vertical axis only: (x, z) in, heights left at zero.
+            R2, t2, s = umeyama(p[:, _PLANE], g[:, _PLANE], with_scale=align == "sim3")
+            p = p.copy()
+            p[:, _PLANE] = s * p[:, _PLANE] @ R2.T + t2
+        else:
+            R, t, s = umeyama(p, g, with_scale=align == "sim3")
+            p = s * p @ R.T + t
+    return float(np.sqrt(np.mean(np.sum((p - g) ** 2, axis=1))))
+
+
 def ate(gt: np.ndarray, pred: np.ndarray, align: str = "none", dof: int = 6) -> float:
     """Absolute trajectory error (m): RMSE of the position differences.
 
     Both trajectories are first expressed relative to their first pose (``P_i' = inv(P_0) P_i``).
     ``align="se3"`` or ``"sim3"`` then fits the predicted positions to the ground truth with
-    Umeyama's method (rigid, or rigid plus scale) before the RMSE.
+    Umeyama's method (rigid, or rigid plus scale; proper rotations only) before the RMSE. With
+    ``dof=3`` the fit is a rotation about the vertical axis in the road plane, so a mirrored
+    prediction (every yaw negated) cannot be aligned onto the ground truth.
     """
     if align not in _ALIGNS:
         raise ValueError(f"align must be one of {_ALIGNS}, got {align!r}")
     gt, pred = _prepare(gt, pred, dof)
-    g = relative_se3(gt[:1], gt)[:, :3, 3]
-    p = relative_se3(pred[:1], pred)[:, :3, 3]
-    if align != "none":
-        R, t, s = umeyama(p, g, with_scale=align == "sim3")
-        p = s * p @ R.T + t
-    return float(np.sqrt(np.mean(np.sum((p - g) ** 2, axis=1))))
+    return _ate(gt, pred, align, planar=dof == 3)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -265,8 +306,12 @@ def ate(gt: np.ndarray, pred: np.ndarray, align: str = "none", dof: int = 6) -> 
 def _rotation_angle_accurate(R: np.ndarray) -> np.ndarray:
     """Rotation angle (rad) of ``(..., 3, 3)`` from atan2(|axis part|, cos part).
 
-    Used for RPE instead of the devkit's acos of the trace: frame-to-frame errors are often
-    below 1e-3 rad, where acos loses about half the digits; this form is accurate at all angles.
+    Used for RPE instead of the devkit's acos of the trace. Frame-to-frame errors are about
+    1e-3 rad, where the trace of a rotation read from a file (orthonormal to ~1e-7) is off by
+    as much as 1 - cos(angle): on KITTI 00 against ORB-SLAM the acos form gave a mean RPE of
+    0.05903 deg where the angle of the nearest rotation (polar decomposition) and evo give
+    0.059583 deg; this form gives 0.059583 deg. Over the devkit's 100-800 m segments the angles
+    are large and the devkit's acos (kept for r_rel) is unaffected.
     """
     w = np.stack(
         [R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]],
@@ -277,22 +322,44 @@ def _rotation_angle_accurate(R: np.ndarray) -> np.ndarray:
     return np.arctan2(sin, cos)
 
 
+def _rpe_arrays(gt: np.ndarray, pred: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    # The devkit's pose_error with a one-frame step, general inverses as in _segment_arrays.
+    E = pose_inverse(relative_pose(pred[:-1], pred[1:])) @ relative_pose(gt[:-1], gt[1:])
+    trans = np.linalg.norm(E[:, :3, 3], axis=1)
+    rot = np.degrees(_rotation_angle_accurate(E[:, :3, :3]))
+    return trans, rot
+
+
 def rpe_per_pair(gt: np.ndarray, pred: np.ndarray, dof: int = 6) -> tuple[np.ndarray, np.ndarray]:
     """Relative pose error of each consecutive pair: translation (m) and rotation (deg), ``(N-1,)``.
 
     ``E_i = inv(inv(P_i) P_{i+1}) (inv(G_i) G_{i+1})``; element i belongs to the step i -> i+1.
     """
     gt, pred = _prepare(gt, pred, dof)
-    E = se3_inverse(relative_se3(pred[:-1], pred[1:])) @ relative_se3(gt[:-1], gt[1:])
-    trans = np.linalg.norm(E[:, :3, 3], axis=1)
-    rot = np.degrees(_rotation_angle_accurate(E[:, :3, :3]))
-    return trans, rot
+    return _rpe_arrays(gt, pred)
 
 
 def rpe(gt: np.ndarray, pred: np.ndarray, dof: int = 6) -> tuple[float, float]:
     """Mean relative pose error over consecutive pairs: (translation m, rotation deg)."""
     trans, rot = rpe_per_pair(gt, pred, dof=dof)
     return float(trans.mean()), float(rot.mean())
+
+
+def _rpe_stats(trans: np.ndarray, rot: np.ndarray) -> dict[str, float]:
+    out = {}
+    for name, err in (("trans", trans), ("rot", rot)):
+        out[f"rpe_{name}_median"] = float(np.median(err))
+        out[f"rpe_{name}_std"] = float(np.std(err))  # population std, as evo's
+        out[f"rpe_{name}_max"] = float(np.max(err))
+    return out
+
+
+def rpe_statistics(gt: np.ndarray, pred: np.ndarray, dof: int = 6) -> dict[str, float]:
+    """Median, std (population) and max of the per-pair RPE errors: :data:`RPE_STAT_KEYS`.
+
+    Translation in m, rotation in deg; the means are :func:`rpe`.
+    """
+    return _rpe_stats(*rpe_per_pair(gt, pred, dof=dof))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -302,23 +369,26 @@ def rpe(gt: np.ndarray, pred: np.ndarray, dof: int = 6) -> tuple[float, float]:
 def evaluate_trajectory(
     gt: np.ndarray, pred: np.ndarray, dof: int = 6, align: str = "none"
 ) -> dict[str, float]:
-    """All metrics of one sequence: ``{"t_rel", "r_rel", "ate", "rpe_trans", "rpe_rot"}``.
+    """All metrics of one sequence: :data:`METRIC_KEYS`, then :data:`RPE_STAT_KEYS`.
 
-    Units: % , deg/100 m, m, m, deg. ``align`` applies to ATE only: t_rel/r_rel and RPE compare
-    relative motions (invariant to a rigid alignment), and keep the devkit's unscaled semantics.
+    ``{"t_rel", "r_rel", "ate", "rpe_trans", "rpe_rot"}`` in %, deg/100 m, m, m, deg, then the
+    median, std and max of the per-pair RPE (m and deg). ``align`` applies to ATE only:
+    t_rel/r_rel and RPE compare relative motions (invariant to a rigid alignment), and keep the
+    devkit's unscaled semantics.
     """
     if align not in _ALIGNS:
         raise ValueError(f"align must be one of {_ALIGNS}, got {align!r}")
     gt, pred = _prepare(gt, pred, dof)
     # Already projected when dof=3: the calls below use the poses as given.
     t_rel, r_rel = t_rel_r_rel(gt, pred)
-    rpe_t, rpe_r = rpe(gt, pred)
+    trans, rot = _rpe_arrays(gt, pred)
     return {
         "t_rel": t_rel,
         "r_rel": r_rel,
-        "ate": ate(gt, pred, align=align),
-        "rpe_trans": rpe_t,
-        "rpe_rot": rpe_r,
+        "ate": _ate(gt, pred, align, planar=dof == 3),
+        "rpe_trans": float(trans.mean()),
+        "rpe_rot": float(rot.mean()),
+        **_rpe_stats(trans, rot),
     }
 
 
