@@ -17,6 +17,7 @@ from omegaconf import OmegaConf
 from optuna.distributions import CategoricalDistribution, FloatDistribution, IntDistribution
 from optuna.trial import TrialState
 
+from egofusion.constants import MONITOR
 from egofusion.training import pruning
 from hydra_plugins.egofusion_optuna_sweeper.optuna_sweeper import (
     _objective_values,
@@ -37,8 +38,9 @@ def test_params_map_to_optuna_distributions():
     params = {
         "lr": "tag(log, interval(1e-5, 1e-2))",
         "dropout": "interval(0.0, 0.5)",
-        "layers": "interval(1, 4)",
-        "width": "tag(int, interval(16.0, 64.0))",
+        "dropout_int_literals": "interval(0, 1)",
+        "layers": "int(interval(1, 4))",
+        "width": "tag(log, int(interval(16, 64)))",
         "optimizer": "choice(adamw, sgd)",
         "batch": "range(8, 17, step=4)",
         "frac": "range(0.0, 1.0, 0.25)",
@@ -50,8 +52,10 @@ def test_params_map_to_optuna_distributions():
     d = space.distributions
     assert d["lr"] == FloatDistribution(1e-5, 1e-2, log=True)
     assert d["dropout"] == FloatDistribution(0.0, 0.5)
+    # As hydra-optuna-sweeper: interval() is float even with integer literals.
+    assert d["dropout_int_literals"] == FloatDistribution(0.0, 1.0)
     assert d["layers"] == IntDistribution(1, 4)
-    assert d["width"] == IntDistribution(16, 64)
+    assert d["width"] == IntDistribution(16, 64, log=True)
     assert d["optimizer"] == CategoricalDistribution(["adamw", "sgd"])
     assert d["batch"] == IntDistribution(8, 16, step=4)
     assert d["frac"] == FloatDistribution(0.0, 0.75, step=0.25)
@@ -94,6 +98,9 @@ def test_relative_sqlite_storage_is_taken_from_the_original_cwd(tmp_path):
     absolute = f"sqlite:///{tmp_path}/o.db"
     assert resolve_storage_url(absolute, "/elsewhere") == absolute
     assert resolve_storage_url("postgresql://u@h/db", tmp_path) == "postgresql://u@h/db"
+    assert resolve_storage_url("journal://j/o.log", tmp_path) == f"journal://{tmp_path}/j/o.log"
+    assert (tmp_path / "j").is_dir()
+    assert resolve_storage_url("journal:///abs/o.log", tmp_path) == "journal:///abs/o.log"
 
 
 class _Scalar:  # stands in for a 0-d tensor: convertible with float()
@@ -126,8 +133,35 @@ def test_objective_values_rejects_the_rest(value, n, reason):
 
 def test_pruning_is_off_outside_a_sweep():
     assert pruning.current_trial() is None
-    assert pruning.make_pruning_callback("val/loss") is None
+    assert pruning.make_pruning_callback(monitor=MONITOR) is None
     pruning.check_pruned(None)
+
+
+def test_registered_trial_is_seen_only_in_the_registering_process(monkeypatch):
+    trial = optuna.create_study().ask()
+    pruning.set_current_trial(trial)
+    try:
+        assert pruning.current_trial() is trial
+        callback = pruning.make_pruning_callback(monitor=MONITOR)
+        assert callback is not None and callback.monitor == MONITOR
+        pruning.check_pruned(callback)  # not DDP: a no-op
+        real_pid = pruning.os.getpid()
+        monkeypatch.setattr(pruning.os, "getpid", lambda: real_pid + 1)  # a forked worker
+        assert pruning.current_trial() is None
+    finally:
+        monkeypatch.undo()
+        pruning.set_current_trial(None)
+    assert pruning.current_trial() is None
+
+
+def test_egofusion_does_not_import_the_sweeper_plugin():
+    code = (
+        "import sys, egofusion.training.pruning, egofusion.train; "
+        "bad = [m for m in sys.modules if m.startswith('hydra_plugins.egofusion_optuna')]; "
+        "assert not bad, bad"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
 
 
 # --- config tier -------------------------------------------------------------------------
@@ -139,7 +173,7 @@ def test_hparams_search_optuna_composes_and_parses():
     sweeper = cfg.hydra.sweeper
     assert sweeper._target_.endswith("EgofusionOptunaSweeper")
     assert (sweeper.study_name, sweeper.storage) == ("optuna", "sqlite:///outputs/optuna.db")
-    assert cfg.optimized_metric == "val/loss"
+    assert cfg.optimized_metric == MONITOR
     space = parse_search_space(sweeper.params, [], PARSER)
     assert space.distributions["optimizer.lr"] == FloatDistribution(1e-5, 1e-2, log=True)
     assert space.distributions["data.batch_size"] == CategoricalDistribution([8, 12, 16])

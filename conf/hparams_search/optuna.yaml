@@ -2,17 +2,23 @@
 # Hyperparameter search with Optuna (TPE), stored durably in outputs/optuna.db:
 #   python train.py -m hparams_search=optuna
 # Rerunning the same command resumes the study (finished trials are kept, interrupted ones are
-# replaced) until it holds n_trials. Watch it with `optuna-dashboard sqlite:///outputs/optuna.db`.
-# Parallel trials: add `hydra/launcher=joblib hydra.sweeper.n_jobs=4` (pruning is then off).
-# Extra dimensions on the command line: `scheduler.patience=range(2, 9, step=2)`.
+# replaced) until it holds n_trials. Watch it with `optuna-dashboard sqlite:///outputs/optuna.db`
+# (pip install 'egofusion[dashboard]').
+# Parallel trials in one sweep: add `hydra/launcher=joblib hydra.sweeper.n_jobs=4` (pruning is
+# then off). Many sweeps on one study, on one or many machines, each started the same way:
+#   hydra.sweeper.storage=postgresql+psycopg://USER@HOST:PORT/DB   (pip install 'egofusion[postgres]')
+#   hydra.sweeper.storage=journal:///shared/fs/optuna.log          (no database server)
+# They share the n_trials budget; give each its own hydra.sweep.dir.
+# Extra dimensions on the command line: `scheduler.patience=range(2, 9, step=2)`;
+# `interval(a, b)` is a float range, `int(interval(a, b))` an integer one.
 defaults:
   - override /hydra/sweeper: egofusion_optuna
 
 # The value main() returns and the sweeper minimises.
-optimized_metric: val/loss
+optimized_metric: val/score
 
 hydra:
-  # One folder per trial, named by its Optuna trial number (see the dashboard or the trial's
+  # One folder per trial, named by its Optuna trial number (the sweeper sets job num = trial number) (see the dashboard or the trial's
   # `output_dir` user attr): with seven float parameters, the override_dirname folder names of
   # conf/config.yaml pass the file system's 255-character limit and the job cannot start.
   sweep:

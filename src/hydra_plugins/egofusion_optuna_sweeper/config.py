@@ -27,15 +27,25 @@ class EgofusionOptunaSweeperConf:
     pruner: Any = None
     # "minimize" | "maximize", or a list of them for a multi-objective study.
     direction: Any = "minimize"
-    # RDB storage URL; a relative SQLite path is taken from the original working directory.
+    # sqlite:///path.db, postgresql+psycopg://USER@HOST:PORT/DB (extra `postgres`), any other
+    # SQLAlchemy URL, journal:///path/optuna.log (Optuna's JournalStorage on a file), or null
+    # (memory). Relative SQLite and journal paths are taken from the original working directory.
+    # Several sweeps may share one study: see storage.py.
     storage: str | None = "sqlite:///outputs/optuna.db"
     # null: the task name (hydra.job.name).
     study_name: str | None = None
-    # Total trials of the study (COMPLETE + PRUNED + FAIL, interrupted trials excluded).
+    # Total trials of the study, over every sweep sharing it (COMPLETE + PRUNED + FAIL,
+    # interrupted trials excluded).
     n_trials: int = 20
     # Trials asked per batch and handed to the launcher at once.
     n_jobs: int = 1
-    # Search space in Hydra's sweep override syntax, e.g. {optimizer.lr: "tag(log, interval(1e-5, 1e-2))"}.
+    # Seconds between heartbeats of running trials, and the silence after which a RUNNING trial
+    # of a sweeper on another host is taken as dead (null: 5 x heartbeat_interval). On the same
+    # host the owner's pid decides.
+    heartbeat_interval: float = 60.0
+    grace_period: float | None = None
+    # Search space in Hydra's sweep override syntax, e.g. {optimizer.lr: "tag(log, interval(1e-5, 1e-2))"};
+    # interval() is a float range, int(interval()) an integer one (as hydra-optuna-sweeper).
     params: dict[str, Any] | None = None
     # hydra-optuna-sweeper's deprecated keys: accepted and ignored with a warning.
     search_space: dict[str, Any] | None = None

@@ -3,24 +3,29 @@
 Flow of one ``python train.py -m hparams_search=optuna``:
 
 1. ``hydra.sweeper.params`` and the command line's sweep overrides (``optimizer.lr=interval(...)``)
-   are parsed with Hydra's override parser into Optuna distributions (:func:`parse_search_space`);
-   plain overrides are passed unchanged to every trial.
-2. The study is created or loaded from ``storage`` (``load_if_exists``). Trials left RUNNING by a
-   sweep that died are told FAIL and tagged ``interrupted=True``; they do not count, so the rerun
-   replaces them with fresh samples (a sampler ``seed`` is offset by the stored trial count so
-   the rerun does not replay the first run). A RUNNING trial whose sweeper process is still alive
-   on this host is left alone; RUNNING trials from other hosts are taken as dead, so do not sweep
-   one study from several machines at once (use ``n_jobs`` with a parallel launcher instead).
-3. Until the study holds ``n_trials`` finished trials (COMPLETE + PRUNED + FAIL, interrupted ones
-   excluded), ``n_jobs`` trials are asked, launched as one batch by the configured launcher and
-   told their outcome: the objective, PRUNED if the job raised ``optuna.TrialPruned``, FAIL for an
-   exception or a non-finite objective. A failed job never aborts the sweep. A trial whose job
-   overrides equal those of a COMPLETE trial is not rerun: it gets that trial's value and
-   ``duplicate_of``. Each trial keeps its ``overrides`` and ``output_dir`` in its user attrs.
-4. A summary is logged and ``optimization_results.yaml`` is written in the sweep dir.
+   are parsed with Hydra's override parser into Optuna distributions (:func:`parse_search_space`),
+   as hydra-optuna-sweeper does: ``interval(a, b)`` is a float range, ``int(interval(a, b))`` an
+   integer one, ``tag(log, ...)`` makes either log-scaled; ``choice``/``a,b,c`` are categorical
+   and ``range`` a stepped int or float range. Plain overrides go unchanged to every trial.
+2. The study is created or loaded from ``storage`` (see ``storage.py``: SQLite, PostgreSQL,
+   journal file, memory). Several sweep processes, on one machine or many, may share a study.
+3. Under the study lock, trials left RUNNING by a dead sweeper are told FAIL and tagged
+   ``interrupted=True`` (they don't count, so fresh samples replace them), the budget is counted
+   (COMPLETE + PRUNED + FAIL + RUNNING, interrupted ones excluded) and at most ``n_jobs`` trials
+   are asked, each stamped at once with its owner (host, pid) and a heartbeat. A RUNNING trial is
+   dead when its owner runs on this host and its pid is gone, or when its heartbeat (refreshed
+   every ``heartbeat_interval`` s while it runs) is older than ``grace_period`` s. The study thus
+   ends with exactly ``n_trials`` counted trials however many sweeps share it.
+4. The batch is launched by the configured launcher, job number = Optuna trial number (so
+   ``trial_${hydra.job.num}`` names the trial's folder), and each trial is told its outcome: the
+   objective, PRUNED if the job raised ``optuna.TrialPruned``, FAIL for an exception or a
+   non-finite objective. A failed job never aborts the sweep. A trial whose job overrides equal
+   those of a COMPLETE trial is not rerun: it gets that trial's value and ``duplicate_of``. Each
+   trial keeps its ``overrides`` and ``output_dir`` in its user attrs.
+5. A summary is logged and ``optimization_results.yaml`` is written in this sweep's folder.
 
-Trials running in this process (Hydra's basic launcher) can reach their live ``optuna.Trial``
-through :func:`current_trial`, which ``egofusion.training.pruning`` wraps for pruning.
+With Hydra's basic launcher, each job runs in this process and gets its live ``optuna.Trial``
+through ``egofusion.training.pruning.set_current_trial`` (for the pruning callback).
 """
 
 import logging
@@ -28,14 +33,17 @@ import math
 import os
 import re
 import socket
+import threading
+import time
 from collections import Counter
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from datetime import datetime
 from pathlib import Path
 from typing import Any
 
 import optuna
-from hydra.core.hydra_config import HydraConfig
+from hydra._internal.core_plugins.basic_launcher import BasicLauncher
 from hydra.core.override_parser.overrides_parser import OverridesParser
 from hydra.core.override_parser.types import (
     ChoiceSweep,
@@ -58,32 +66,32 @@ from optuna.distributions import (
 )
 from optuna.trial import FrozenTrial, TrialState
 
+from egofusion.atomic import atomic_write_text
+from egofusion.training import pruning
+from hydra_plugins.egofusion_optuna_sweeper.storage import (
+    StudyLock,
+    open_storage,
+    resolve_storage_url,
+    retry_integrity,
+)
+
 log = logging.getLogger(__name__)
 
-# Trials of the batch being launched, by hydra.job.num, for tasks run in this process.
-_LIVE_TRIALS: dict[int, optuna.Trial] = {}
-_LIVE_PID: int | None = None
+__all__ = [
+    "EgofusionOptunaSweeper",
+    "SearchSpace",
+    "format_value",
+    "n_counted",
+    "n_taken",
+    "parse_search_space",
+    "resolve_storage_url",
+    "to_distribution",
+]
 
-# Hydra's interval() casts its bounds to float; integer literals in the text mean an int range.
-_INT_INTERVAL = re.compile(r"interval\(\s*[-+]?\d+\s*,\s*[-+]?\d+\s*\)")
 _PLAIN_STRING = re.compile(r"[A-Za-z_][\w./\-]*")
 _HYDRA_KEYWORDS = {"true", "false", "null", "nan", "inf"}
 _COUNTED_STATES = (TrialState.COMPLETE, TrialState.PRUNED, TrialState.FAIL)
-
-
-def current_trial() -> optuna.Trial | None:
-    """The live trial of the task running now, if it runs in the sweeper's process.
-
-    None outside an Optuna sweep and in launcher worker processes (joblib), where the trial
-    object cannot follow the job.
-    """
-    if not _LIVE_TRIALS or os.getpid() != _LIVE_PID:
-        return None
-    try:
-        job_num = HydraConfig.get().job.num
-    except ValueError:  # HydraConfig not set: not inside a Hydra job
-        return None
-    return _LIVE_TRIALS.get(job_num)
+_TAKEN_STATES = (*_COUNTED_STATES, TrialState.RUNNING)
 
 
 # --- search space ------------------------------------------------------------------------
@@ -154,8 +162,10 @@ def to_distribution(override: Override) -> BaseDistribution:
             )
         if isinstance(sweep, IntervalSweep):
             assert sweep.start is not None and sweep.end is not None
-            if "int" in tags or _INT_INTERVAL.search(override.input_line or ""):
-                return IntDistribution(int(sweep.start), int(sweep.end), log=log_scale)
+            # As hydra-optuna-sweeper: Hydra's interval() casts its bounds to float, and only
+            # int(interval(...)) gives integer bounds, hence an integer distribution.
+            if isinstance(sweep.start, int) and isinstance(sweep.end, int):
+                return IntDistribution(sweep.start, sweep.end, log=log_scale)
             return FloatDistribution(float(sweep.start), float(sweep.end), log=log_scale)
     except ValueError as err:
         raise ValueError(
@@ -163,7 +173,7 @@ def to_distribution(override: Override) -> BaseDistribution:
         ) from err
     raise ValueError(
         f"Optuna sweeper: '{override.input_line}' is a {override.value_type} sweep; use "
-        "choice(...), a,b,c, range(start, stop, step=...) or [tag(log, )]interval(low, high)."
+        "choice(...), a,b,c, range(start, stop, step=...) interval(low, high), int(interval(low, high)), each optionally in tag(log, ...)."
     )
 
 
@@ -191,22 +201,15 @@ def parse_search_space(
 # --- study helpers -----------------------------------------------------------------------
 
 
-def resolve_storage_url(storage: str | None, base_dir: str | Path) -> str | None:
-    """A relative SQLite path taken from ``base_dir`` (and its folder created); others as given."""
-    prefix = "sqlite:///"
-    if storage is None or not storage.startswith(prefix):
-        return storage
-    path, sep, query = storage[len(prefix) :].partition("?")
-    if path in ("", ":memory:"):
-        return storage
-    db = Path(path) if Path(path).is_absolute() else Path(base_dir) / path
-    db.parent.mkdir(parents=True, exist_ok=True)
-    return f"{prefix}{db}{sep}{query}"
-
-
 def n_counted(study: optuna.Study) -> int:
     """Finished trials that count toward ``n_trials``: interrupted ones are excluded."""
     trials = study.get_trials(deepcopy=False, states=_COUNTED_STATES)
+    return sum(1 for t in trials if not t.user_attrs.get("interrupted"))
+
+
+def n_taken(study: optuna.Study) -> int:
+    """Trials that use up the budget: counted ones plus those running now (in any sweep)."""
+    trials = study.get_trials(deepcopy=False, states=_TAKEN_STATES)
     return sum(1 for t in trials if not t.user_attrs.get("interrupted"))
 
 
@@ -220,6 +223,70 @@ def _pid_alive(pid: Any) -> bool:
     except PermissionError:
         return True
     return True
+
+
+def _last_beat(trial: FrozenTrial) -> float:
+    """Unix time of the trial's last heartbeat; its start when it never beat."""
+    beat = trial.user_attrs.get("heartbeat")
+    if isinstance(beat, int | float):
+        return float(beat)
+    start = trial.datetime_start or datetime.now()
+    return start.timestamp()
+
+
+def stale_reason(trial: FrozenTrial, host: str, grace_period: float, now: float) -> str | None:
+    """Why a RUNNING trial is taken as dead, or None while its sweeper may still run it.
+
+    On this host the owner's pid decides (a pid equal to ours is a reused one: this process
+    runs no trial while it checks). Elsewhere only the heartbeat can tell.
+    """
+    owner = trial.user_attrs.get("sweeper") or {}
+    if owner.get("host") == host:
+        if _pid_alive(owner.get("pid")):
+            return None
+        return f"its sweeper (pid {owner.get('pid')} on {host}) is gone"
+    age = now - _last_beat(trial)
+    if age > grace_period:
+        where = f"on {owner['host']}" if owner.get("host") else "with no recorded owner"
+        return f"no heartbeat for {age:.0f} s > grace_period {grace_period:.0f} s ({where})"
+    return None
+
+
+class _Heartbeat:
+    """Refreshes the ``heartbeat`` user attr of running trials every ``interval`` seconds."""
+
+    def __init__(self, study: optuna.Study, trials: Sequence[optuna.Trial], interval: float):
+        self._study, self._trials, self._interval = study, list(trials), interval
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="optuna-heartbeat", daemon=True)
+
+    def __enter__(self) -> "_Heartbeat":
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._stop.set()
+        self._thread.join()
+
+    def _run(self) -> None:
+        while not self._stop.wait(self._interval):
+            now = time.time()
+            for trial in self._trials:
+                try:
+                    self._study._storage.set_trial_user_attr(trial._trial_id, "heartbeat", now)
+                except Exception as err:  # a finished trial, or a storage hiccup: next beat
+                    log.debug(f"Heartbeat of trial {trial.number} not written: {err}")
+
+
+def _consecutive_runs(items: Sequence[Any], number: Any) -> list[list[Any]]:
+    """``items`` split where ``number(item)`` does not follow the previous one by 1."""
+    runs: list[list[Any]] = []
+    for item in items:
+        if runs and number(item) == number(runs[-1][-1]) + 1:
+            runs[-1].append(item)
+        else:
+            runs.append([item])
+    return runs
 
 
 def _objective_values(value: Any, n_objectives: int) -> tuple[list[float] | None, str | None]:
@@ -257,6 +324,8 @@ class EgofusionOptunaSweeper(Sweeper):
         study_name: str | None = None,
         n_trials: int = 20,
         n_jobs: int = 1,
+        heartbeat_interval: float = 60.0,
+        grace_period: float | None = None,
         params: Mapping[str, Any] | None = None,
         search_space: Mapping[str, Any] | None = None,
         custom_search_space: str | None = None,
@@ -265,6 +334,11 @@ class EgofusionOptunaSweeper(Sweeper):
         if n_trials < 0 or n_jobs < 1:
             raise ValueError(
                 f"hydra.sweeper: need n_trials >= 0 and n_jobs >= 1, got {n_trials}, {n_jobs}"
+            )
+        if heartbeat_interval <= 0 or (grace_period is not None and grace_period <= 0):
+            raise ValueError(
+                "hydra.sweeper: heartbeat_interval and grace_period must be positive, got "
+                f"{heartbeat_interval}, {grace_period}"
             )
         if search_space or custom_search_space:
             log.warning(
@@ -284,12 +358,16 @@ class EgofusionOptunaSweeper(Sweeper):
         self.study_name = study_name
         self.n_trials = n_trials
         self.n_jobs = n_jobs
+        self.heartbeat_interval = float(heartbeat_interval)
+        self.grace_period = float(grace_period or 5 * heartbeat_interval)
         self.params = params
         self.hydra_context: HydraContext | None = None
         self.config: DictConfig | None = None
         self.launcher: Launcher | None = None
         self._host = socket.gethostname()
         self._url: str | None = None
+        self._lock = StudyLock(None, "memory")
+        self._ran: list[int] = []
 
     def setup(
         self, *, hydra_context: HydraContext, task_function: TaskFunction, config: DictConfig
@@ -314,10 +392,9 @@ class EgofusionOptunaSweeper(Sweeper):
         OmegaConf.save(self.config, sweep_dir / "multirun.yaml")
 
         study = self._load_study()
-        self._fail_interrupted(study)
         returns: list[Sequence[JobReturn]] = []
-        while (remaining := self.n_trials - n_counted(study)) > 0:
-            returns.append(self._run_batch(study, space, min(self.n_jobs, remaining)))
+        while trials := self._ask_batch(study, space):
+            returns.append(self._run_batch(study, space, trials))
         self._report(study, sweep_dir)
         return returns
 
@@ -329,29 +406,42 @@ class EgofusionOptunaSweeper(Sweeper):
         url = resolve_storage_url(self.storage, self.config.hydra.runtime.cwd)
         if url is None:
             log.warning("hydra.sweeper.storage is null: the study lives in memory only.")
-        storage = optuna.storages.InMemoryStorage() if url is None else url
-        # A throwaway sampler: the real one is seeded from the stored trial count below.
-        study = optuna.create_study(
-            storage=storage,
-            study_name=name,
-            directions=self.directions,
-            load_if_exists=True,
-            sampler=optuna.samplers.RandomSampler(),
-        )
-        stored = [d.name.lower() for d in study.directions]
-        if stored != self.directions:
-            raise ValueError(
-                f"Study '{name}' in {url} was created with direction(s) {stored}, not "
-                f"{self.directions}; choose another hydra.sweeper.study_name or storage."
+        storage = open_storage(url)
+        self._lock = StudyLock(url, f"study:{name}")
+        with self._lock:
+            # A throwaway sampler: the real one is seeded from the stored trial count below.
+            study = retry_integrity(
+                lambda: optuna.create_study(
+                    storage=storage,
+                    study_name=name,
+                    directions=self.directions,
+                    load_if_exists=True,
+                    sampler=optuna.samplers.RandomSampler(),
+                ),
+                f"creating study '{name}'",
             )
-        n_stored = len(study.get_trials(deepcopy=False))
+            stored = [d.name.lower() for d in study.directions]
+            if stored != self.directions:
+                raise ValueError(
+                    f"Study '{name}' in {url} was created with direction(s) {stored}, not "
+                    f"{self.directions}; choose another hydra.sweeper.study_name or storage."
+                )
+            n_stored = len(study.get_trials(deepcopy=False))
+            # Sweeps started together see the same stored count: number them, so that a seeded
+            # sampler draws a different sequence in each.
+            attrs = study._storage.get_study_system_attrs(study._study_id)
+            n_sweeps = int(attrs.get("egofusion:sweeps", 0))
+            study._storage.set_study_system_attr(study._study_id, "egofusion:sweeps", n_sweeps + 1)
         study = optuna.load_study(
             study_name=name,
             storage=storage,
-            sampler=self._build_sampler(n_stored),
+            sampler=self._build_sampler(n_stored + n_sweeps),
             pruner=self._build(self.pruner_cfg),
         )
-        log.info(f"Study '{name}' in {url or 'memory'}: {n_stored} stored trial(s).")
+        log.info(
+            f"Study '{name}' in {url or 'memory'}: {n_stored} stored trial(s), "
+            f"sweep #{n_sweeps + 1} on it."
+        )
         self._url = url
         return study
 
@@ -362,40 +452,64 @@ class EgofusionOptunaSweeper(Sweeper):
             cfg = OmegaConf.to_container(cfg, resolve=True)
         return instantiate(cfg) if isinstance(cfg, Mapping) else cfg
 
-    def _build_sampler(self, n_stored: int) -> optuna.samplers.BaseSampler:
+    def _build_sampler(self, offset: int) -> optuna.samplers.BaseSampler:
         cfg = self.sampler_cfg
         if isinstance(cfg, DictConfig):
             cfg = OmegaConf.to_container(cfg, resolve=True)
-        if isinstance(cfg, Mapping) and cfg.get("seed") is not None and n_stored:
-            # Same seed on a resumed study would replay the first run's samples: offset it.
-            cfg = {**cfg, "seed": int(cfg["seed"]) + n_stored}
-            log.info(f"Resuming: sampler seed offset by {n_stored} to {cfg['seed']}.")
+        if isinstance(cfg, Mapping) and cfg.get("seed") is not None and offset:
+            # The same seed on a resumed or shared study would replay other sweeps' samples.
+            cfg = {**cfg, "seed": int(cfg["seed"]) + offset}
+            log.info(f"Sampler seed offset by {offset} to {cfg['seed']} (resumed/shared study).")
         sampler = self._build(cfg) if cfg is not None else optuna.samplers.TPESampler()
         if not isinstance(sampler, optuna.samplers.BaseSampler):
             raise TypeError(f"hydra.sweeper.sampler built {sampler!r}, not an Optuna sampler")
         return sampler
 
-    def _fail_interrupted(self, study: optuna.Study) -> None:
-        """Fail trials left RUNNING by a dead sweep, unless their sweeper still runs here.
-
-        The owner is the (host, pid) recorded at ask time; a reused pid equal to ours is stale.
-        """
+    def _fail_stale(self, study: optuna.Study) -> None:
+        """Tell FAIL (``interrupted``) the RUNNING trials whose sweeper is dead; hold the lock."""
+        now = time.time()
         for frozen in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
-            owner = frozen.user_attrs.get("sweeper") or {}
-            if owner.get("host") == self._host and _pid_alive(owner.get("pid")):
-                log.warning(f"Trial {frozen.number} is running in live sweep {owner}: kept.")
+            reason = stale_reason(frozen, self._host, self.grace_period, now)
+            if reason is None:
                 continue
-            log.warning(f"Trial {frozen.number} was interrupted ({owner}): told FAIL.")
-            optuna.Trial(study, frozen._trial_id).set_user_attr("interrupted", True)
+            log.warning(f"Trial {frozen.number} was interrupted ({reason}): told FAIL.")
+            study._storage.set_trial_user_attr(frozen._trial_id, "interrupted", True)
+            study._storage.set_trial_user_attr(frozen._trial_id, "fail_reason", reason)
             study.tell(frozen.number, state=TrialState.FAIL, skip_if_finished=True)
+
+    def _ask_batch(self, study: optuna.Study, space: SearchSpace) -> list[optuna.Trial]:
+        """Up to ``n_jobs`` new trials, within the budget that all sweeps of the study share.
+
+        Counting and asking happen under the study lock, and each trial gets its owner before
+        the lock is released, so no other sweeper sees it RUNNING without one.
+        """
+        trials: list[optuna.Trial] = []
+        with self._lock:
+            try:
+                self._fail_stale(study)
+                room = self.n_trials - n_taken(study)
+                for _ in range(max(0, min(self.n_jobs, room))):
+                    trial = study.ask(space.distributions)
+                    trials.append(trial)
+                    trial.set_user_attr("sweeper", {"host": self._host, "pid": os.getpid()})
+                    trial.set_user_attr("heartbeat", time.time())
+            except BaseException:
+                for trial in trials:
+                    trial.set_user_attr("interrupted", True)
+                    study.tell(trial, state=TrialState.FAIL, skip_if_finished=True)
+                raise
+        if not trials and (running := n_taken(study) - n_counted(study)) > 0:
+            log.info(f"Budget taken: {running} trial(s) still run in other sweeps; done here.")
+        return trials
 
     # --- one batch ---
 
-    def _run_batch(self, study: optuna.Study, space: SearchSpace, size: int) -> Sequence[JobReturn]:
-        global _LIVE_PID
+    def _run_batch(
+        self, study: optuna.Study, space: SearchSpace, trials: Sequence[optuna.Trial]
+    ) -> Sequence[JobReturn]:
         assert self.launcher is not None
-        trials = [study.ask(space.distributions) for _ in range(size)]
         told: set[int] = set()
+        results: list[JobReturn] = []
         try:
             completed = {
                 tuple(sorted(t.user_attrs["overrides"])): t
@@ -407,7 +521,6 @@ class EgofusionOptunaSweeper(Sweeper):
             leaders: dict[tuple[str, ...], optuna.Trial] = {}
             for trial in trials:
                 overrides = space.overrides(trial.params)
-                trial.set_user_attr("sweeper", {"host": self._host, "pid": os.getpid()})
                 trial.set_user_attr("overrides", overrides)
                 key = tuple(sorted(overrides))
                 source = completed.get(key) or leaders.get(key)
@@ -417,33 +530,47 @@ class EgofusionOptunaSweeper(Sweeper):
                     leaders[key] = trial
                     launched.append((trial, overrides))
 
-            batch = [overrides for _, overrides in launched]
-            results: Sequence[JobReturn] = []
-            if batch:
-                self.validate_batch_is_legal(batch)
-                first = launched[0][0].number
-                _LIVE_TRIALS.clear()
-                _LIVE_TRIALS.update({first + i: t for i, (t, _) in enumerate(launched)})
-                _LIVE_PID = os.getpid()
-                try:
-                    results = self.launcher.launch(batch, initial_job_idx=first)
-                finally:
-                    _LIVE_TRIALS.clear()
-
+            # Job number = trial number, so the `trial_${hydra.job.num}` folder is the trial's:
+            # launch runs of consecutive trial numbers (a skipped duplicate, or a trial asked by
+            # another sweep, breaks a run). The basic launcher runs jobs one by one anyway, and
+            # one job per launch lets it see its live trial.
+            if isinstance(self.launcher, BasicLauncher):
+                groups = [[item] for item in launched]
+            else:
+                groups = _consecutive_runs(launched, lambda item: item[0].number)
             outcomes: dict[int, _Outcome] = {}
-            for (trial, _), ret in zip(launched, results, strict=True):
-                outcomes[trial.number] = outcome = self._outcome(trial, ret)
-                output_dir = OmegaConf.select(ret.hydra_cfg or {}, "hydra.runtime.output_dir")
-                if output_dir is not None:
-                    trial.set_user_attr("output_dir", str(output_dir))
-                self._tell(study, trial, outcome)
-                told.add(trial.number)
+            with _Heartbeat(study, trials, self.heartbeat_interval):
+                for group in groups:
+                    batch = [overrides for _, overrides in group]
+                    self.validate_batch_is_legal(batch)
+                    pruning.set_current_trial(group[0][0] if len(group) == 1 else None)
+                    try:
+                        returns = self.launcher.launch(batch, initial_job_idx=group[0][0].number)
+                    finally:
+                        pruning.set_current_trial(None)
+                    for (trial, _), ret in zip(group, returns, strict=True):
+                        outcomes[trial.number] = outcome = self._outcome(trial, ret)
+                        output_dir = OmegaConf.select(
+                            ret.hydra_cfg or {}, "hydra.runtime.output_dir"
+                        )
+                        if output_dir is not None:
+                            trial.set_user_attr("output_dir", str(output_dir))
+                        self._tell(study, trial, outcome)
+                        told.add(trial.number)
+                        self._ran.append(trial.number)
+                    results.extend(returns)
             for trial, source in copies:
                 if isinstance(source, FrozenTrial):
                     outcome = _Outcome(TrialState.COMPLETE, list(source.values))
+                    output_dir = source.user_attrs.get("output_dir")
                 else:
                     outcome = outcomes[source.number]
+                    output_dir = study._storage.get_trial(source._trial_id).user_attrs.get(
+                        "output_dir"
+                    )
                 trial.set_user_attr("duplicate_of", source.number)
+                if output_dir is not None:
+                    trial.set_user_attr("output_dir", output_dir)
                 log.info(f"Trial {trial.number} repeats trial {source.number}: not rerun.")
                 self._tell(study, trial, outcome)
                 told.add(trial.number)
@@ -520,4 +647,8 @@ class EgofusionOptunaSweeper(Sweeper):
                 for t in study.best_trials
             ]
             log.info(f"Pareto front: {len(results['solutions'])} trial(s)")
-        OmegaConf.save(OmegaConf.create(results), sweep_dir / "optimization_results.yaml")
+        # This sweep's own trials: other sweeps of a shared study write their own file.
+        results["trials_run_here"] = list(self._ran)
+        results["n_trials"] = {"counted": n_counted(study), "target": self.n_trials}
+        text = OmegaConf.to_yaml(OmegaConf.create(results))
+        atomic_write_text(sweep_dir / "optimization_results.yaml", text)
