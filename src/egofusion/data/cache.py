@@ -5,39 +5,63 @@ everything expensive (PNG decoding, flow, LiDAR projection) happens once here, a
 datasets only slice memory-mapped ``.npy`` files. Folder layout::
 
     <cache_dir>/prep/<seq>-<key>/
-        rgb.npy          (N, 3, h, w)    uint8    image_2, Eigen-cropped (all N frames)
-        flow.npy         (N-1, 2, h, w)  float16  flow t -> t+1 in pixels (u right, v down)
+        rgb.npy          (N, 3, h, w)    uint8    image_2, resampled and Eigen-cropped
+        flow.npy         (N-1, 2, h, w)  float16  flow t -> t+1 in pixels of the resampled image
         depth.npy        (N, 1, h, w)    float16  LiDAR depth of frame t in metres, 0 = no return
-        targets.npy      (N-1, 3)        float64  (dx, dz, dyaw) from geometry.relative_targets
-        poses.npy        (N, 4, 4)       float64  T_w_cam0
+        targets.npy      (N-1, 3)        float64  (dx, dz, dyaw); absent without ground truth
+        poses.npy        (N, 4, 4)       float64  T_w_cam0; absent without ground truth
         flow_stats.npy   (N-1, 2, 5)     float64  per frame and axis: count, sum, sumsq, min, max
         depth_stats.npy  (N, 5)          float64  per frame over valid pixels: same columns
-        manifest.json    written last: key, config, shapes, dtypes, per-sequence stats
+        manifest.json    written last: key, config, shapes, dtypes, resampling, per-sequence stats
+    <cache_dir>/prep/<seq>-<key>.lock   fcntl lock: one process builds, the others wait
 
-``<key>`` is a short sha1 of a canonical JSON of everything the arrays depend on (format
-version, flow method/preset, crop box, min depth, frame count and the identity of the source
-files), so changing any of it builds a new folder instead of silently reusing stale data.
+``<key>`` is a short sha1 of a canonical JSON of everything the arrays depend on: format
+version, the :class:`PrepConfig`, the resampling (sizes, crop box, scaled P2), the name, size and
+mtime of every input file (images, scans, calib, times, poses; one hash over the list, stat
+only), the RAFT weight file's contents (sha256) and the OpenCV, numpy and (for RAFT) torch
+versions. Changing any of it builds a new folder instead of silently reusing stale data.
 
-Kill safety: each array is written to a temporary file and moved into place with
-``os.replace``; ``manifest.json`` is written (the same way) only after all arrays are in
-place, and :func:`load_cache` refuses a folder whose manifest is missing, unreadable or
-disagrees with the arrays. A build killed midway therefore leaves nothing loadable and the
-next run rebuilds that sequence while reusing the complete ones.
+Resampling (:attr:`PrepConfig.image_scale`, :attr:`PrepConfig.target_size`): frames are resized
+before flow, so flow is computed (and its magnitudes measured) at the resampled resolution; P2
+follows the resize and depth is projected with it; the crop box is the one of the resized image
+(``crop.resample_plan``).
+
+Streaming: frames are read lazily and written in order into ``.npy`` files whose headers come
+from ``np.lib.format.open_memmap``, with plain sequential writes after that. A memory map would
+keep every written page resident in this process (RSS grows with the sequence); sequential
+writes leave them to the page cache, so peak RSS stays flat in the sequence length.
+
+Pipeline: PNG decoding and resizing, depth projection and the flow of the previous pair run in
+worker threads (OpenCV and numpy release the GIL); the calling thread only writes. Flow is the
+bottleneck, so with two cores preprocessing runs at about flow speed.
+
+Kill and concurrency safety: each array is written to ``<name>.npy.tmp-<pid>`` and moved into
+place with ``os.replace``; ``manifest.json`` is written (the same way) only after all arrays are
+in place, and :func:`load_cache` refuses a folder whose manifest is missing, unreadable or
+disagrees with the arrays. A build killed midway leaves nothing loadable, and the next run
+rebuilds that sequence while reusing the complete ones. Builds of one folder hold its
+``.lock`` (``fcntl.flock``): processes started together build once, the others wait and reuse.
+Temporary files are removed only when the pid in their name is dead.
 
 Per-frame statistics (``*_stats.npy``) let the data module combine training-split
 normalisation statistics over any subset of frames without touching the arrays.
 
-Numpy/OpenCV only (no torch), so builds can run in plain worker processes.
+Numpy/OpenCV only (no torch, except to hash RAFT settings), so builds run in plain processes.
 """
 
 from __future__ import annotations
 
+import collections
+import contextlib
+import fcntl
 import hashlib
 import json
+import logging
 import os
+import re
 import time
 import warnings
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from concurrent.futures import Future, ProcessPoolExecutor, ThreadPoolExecutor, as_completed
 from dataclasses import asdict, dataclass
 from multiprocessing import get_context
@@ -46,6 +70,8 @@ from typing import Any, Literal
 
 import numpy as np
 
+from egofusion.data.crop import ResamplePlan, resample_plan
+from egofusion.data.degradation import Degradation
 from egofusion.geometry import relative_targets
 
 __all__ = [
@@ -57,14 +83,21 @@ __all__ = [
     "MissingModality",
     "cache_key",
     "cache_folder",
+    "resample_plan_for",
     "load_cache",
     "build_sequence_cache",
     "build_caches",
+    "file_lock",
+    "remove_dead_temp_files",
+    "frame_progress",
 ]
 
-CACHE_FORMAT_VERSION = 1
+log = logging.getLogger(__name__)
+
+CACHE_FORMAT_VERSION = 2
 STAT_COLUMNS = ("count", "sum", "sumsq", "min", "max")
 MANIFEST = "manifest.json"
+_LOOKAHEAD = 3  # frames decoded ahead of the writer (memory: a few frames, flat in N)
 
 PathLike = str | os.PathLike
 MissingPolicy = Literal["skip", "error"]
@@ -82,8 +115,20 @@ class MissingModality(RuntimeError):
 class PrepConfig:
     """What the preprocessing computes; every field is part of the cache key.
 
-    ``flow``/``depth`` select the optional arrays (RGB, targets and poses are always stored).
-    ``max_frames`` caps the frames read per sequence (quick runs); None keeps all.
+    Args:
+        flow, depth: compute the optional arrays (RGB, and targets and poses where ground truth
+            exists, are always stored).
+        flow_method, flow_preset: see :class:`egofusion.data.flow.FlowEstimator`.
+        raft_weights: RAFT state-dict file (``data.raft_weights``); None = torchvision's hub
+            cache file. Its contents' hash is in the key.
+        min_depth: points at or nearer than this (m) are dropped before projection.
+        max_frames: cap on the frames read per sequence (quick runs); None keeps all.
+        degradation: an eval-time :class:`~egofusion.data.degradation.Degradation` applied to
+            the raw images/scans before resampling, flow and depth (robustness study).
+        image_scale: resize factor applied to every frame before anything else; None = native.
+        target_size: ``(w, h)`` of the crop a model was trained at (its checkpoint records it):
+            frames of any size are resampled so that the crop has exactly this size. Wins over
+            ``image_scale``.
     """
 
     flow: bool = True
@@ -93,70 +138,135 @@ class PrepConfig:
     depth: bool = True
     min_depth: float = 0.1
     max_frames: int | None = None
-    # An eval-time degradation (egofusion.evaluation.degrade.Degradation) applied to the raw
-    # images/scans before flow and depth are computed (robustness study); None = clean.
-    degradation: Any | None = None
+    degradation: Degradation | None = None
+    image_scale: float | None = None
+    target_size: tuple[int, int] | None = None
 
     def __post_init__(self) -> None:
         if self.max_frames is not None and self.max_frames < 2:
             raise ValueError(f"max_frames={self.max_frames}: need at least 2 frames per sequence")
+        if self.raft_weights is not None and not isinstance(self.raft_weights, str):
+            object.__setattr__(self, "raft_weights", os.fspath(self.raft_weights))
+        if self.image_scale is not None:
+            if not float(self.image_scale) > 0:
+                raise ValueError(f"image_scale={self.image_scale}: expected > 0 or None")
+            object.__setattr__(self, "image_scale", float(self.image_scale))
+        if self.target_size is not None:
+            ts = tuple(int(v) for v in self.target_size)
+            if len(ts) != 2 or min(ts) < 1:
+                raise ValueError(f"target_size={self.target_size}: expected (w, h) > 0 or None")
+            object.__setattr__(self, "target_size", ts)
+        if self.degradation is not None and not isinstance(self.degradation, Degradation):
+            raise TypeError(
+                f"degradation must be an egofusion.data.degradation.Degradation or None, got "
+                f"{type(self.degradation).__name__}"
+            )
 
 
 # --------------------------------------------------------------------------- key
 
 
-def _file_identity(path: Path) -> list[Any]:
-    st = path.stat()
-    return [path.name, st.st_size, st.st_mtime_ns]
+def _versions(config: PrepConfig) -> dict[str, str]:
+    """Library versions that change the stored numbers (decoding, resizing, flow, sums)."""
+    import cv2
+
+    out = {"opencv": cv2.__version__, "numpy": np.__version__}
+    if config.flow and config.flow_method.startswith("raft"):
+        import torch
+        import torchvision
+
+        out |= {"torch": torch.__version__, "torchvision": torchvision.__version__}
+    return out
 
 
-def _key_payload(seq: Any, config: PrepConfig, n_frames: int, box: tuple[int, ...]) -> dict:
+def _source_files(seq: Any, config: PrepConfig, n: int) -> list[Path]:
     sdir = Path(seq.root) / "sequences" / seq.seq_id
     files = [sdir / "calib.txt", sdir / "times.txt", Path(seq.root) / "poses" / f"{seq.seq_id}.txt"]
-    # First and last frame files stand in for the image/scan folders (hashing every file of a
-    # 4541-frame sequence on each start would cost more than it protects).
-    files += [seq.image_paths[0], seq.image_paths[n_frames - 1]]
+    files += list(seq.image_paths[:n])
     if config.depth and seq.scan_paths is not None:
-        files += [seq.scan_paths[0], seq.scan_paths[n_frames - 1]]
+        files += list(seq.scan_paths[:n])
+    return files
+
+
+def _files_digest(root: Path, files: Sequence[Path]) -> dict[str, Any]:
+    """One sha1 over (path relative to root, size, mtime_ns) of every file; stat only.
+
+    ~10 us a file: a 4541-frame sequence with scans costs ~0.1 s on each start.
+    """
+    h = hashlib.sha1()
+    for p in files:
+        try:
+            st = os.stat(p)
+            ident = f"{st.st_size}\t{st.st_mtime_ns}"
+        except FileNotFoundError:
+            ident = "missing"
+        rel = os.path.relpath(p, root)
+        h.update(f"{rel}\t{ident}\n".encode())
+    return {"count": len(files), "sha1": h.hexdigest()}
+
+
+def _config_payload(config: PrepConfig) -> dict[str, Any]:
     cfg = asdict(config)
-    cfg.pop("max_frames")  # n_frames below is what matters
-    if config.degradation is None:
-        cfg.pop("degradation")  # clean caches keep the keys they had before degradations existed
-    else:
-        cfg["degradation"] = config.degradation.key
+    cfg.pop("max_frames")  # n_frames is what matters
+    cfg["degradation"] = None if config.degradation is None else config.degradation.key
+    cfg["target_size"] = None if config.target_size is None else list(config.target_size)
+    if config.target_size is not None:
+        cfg["image_scale"] = None  # target_size decides the scale
     if not config.flow:
         cfg.update(flow_method=None, flow_preset=None, raft_weights=None)
+    elif config.flow_method.startswith("raft"):
+        from egofusion.data.flow import raft_weights_path, weights_digest
+
+        # The contents decide the numbers, not where the file lies.
+        cfg["raft_weights"] = weights_digest(
+            raft_weights_path(config.flow_method, config.raft_weights)
+        )
+    else:
+        cfg["raft_weights"] = None
     if not config.depth:
         cfg.update(min_depth=None)
+    return cfg
+
+
+def resample_plan_for(seq: Any, config: PrepConfig) -> ResamplePlan:
+    """The resize and crop :func:`build_sequence_cache` applies to an open sequence."""
+    plan = resample_plan(seq.image_size, seq.calib.scale, config.image_scale, config.target_size)
+    top, left, h, w = plan.crop_box
+    W, H = plan.size
+    if top < 0 or left < 0 or top + h > H or left + w > W or h <= 0 or w <= 0:
+        raise ValueError(
+            f"sequence {seq.seq_id}: Eigen crop box {(top, left, h, w)} (top, left, h, w) does "
+            f"not fit the {W}x{H} images at scale {seq.calib.scale}"
+        )
+    return plan
+
+
+def _crop_box(seq: Any, config: PrepConfig | None = None) -> tuple[int, int, int, int]:
+    """The crop box in the (resampled) image; kept for callers of the native-size box."""
+    return tuple(int(v) for v in resample_plan_for(seq, config or PrepConfig()).crop_box)
+
+
+def _key_payload(seq: Any, config: PrepConfig, n_frames: int, plan: ResamplePlan) -> dict:
+    root = Path(seq.root).resolve()
     return {
         "format_version": CACHE_FORMAT_VERSION,
-        "config": cfg,
-        "crop_box": list(box),
-        "root": str(Path(seq.root).resolve()),
+        "config": _config_payload(config),
+        "crop_box": list(plan.crop_box),
+        "image_size": list(plan.size),
+        "native_image_size": list(plan.native_size),
+        "P2": [round(float(v), 9) for v in np.ravel(plan.scale_P(seq.calib.P2))],
+        "root": str(root),
         "sequence": seq.seq_id,
         "n_frames": n_frames,
-        "image_size": list(seq.image_size),
         "scale": float(seq.calib.scale),
-        "files": [_file_identity(Path(p)) for p in files if Path(p).exists()],
+        "files": _files_digest(Path(seq.root), _source_files(seq, config, n_frames)),
+        "versions": _versions(config),
     }
 
 
 def _hash(payload: dict) -> str:
     text = json.dumps(payload, sort_keys=True, separators=(",", ":"))
     return hashlib.sha1(text.encode()).hexdigest()[:12]
-
-
-def _crop_box(seq: Any) -> tuple[int, int, int, int]:
-    from egofusion.data.crop import eigen_crop_box
-
-    top, left, h, w = (int(v) for v in eigen_crop_box(seq.image_size, seq.calib.scale))
-    W, H = seq.image_size
-    if top < 0 or left < 0 or top + h > H or left + w > W or h <= 0 or w <= 0:
-        raise ValueError(
-            f"sequence {seq.seq_id}: Eigen crop box {(top, left, h, w)} (top, left, h, w) does "
-            f"not fit the {W}x{H} images at scale {seq.calib.scale}"
-        )
-    return top, left, h, w
 
 
 def _n_frames(seq: Any, config: PrepConfig) -> int:
@@ -168,12 +278,71 @@ def _n_frames(seq: Any, config: PrepConfig) -> int:
 
 def cache_key(seq: Any, config: PrepConfig) -> str:
     """Short hash of the preprocessing config and the source identity of an open sequence."""
-    return _hash(_key_payload(seq, config, _n_frames(seq, config), _crop_box(seq)))
+    n = _n_frames(seq, config)
+    return _hash(_key_payload(seq, config, n, resample_plan_for(seq, config)))
 
 
 def cache_folder(cache_dir: PathLike, seq: Any, config: PrepConfig) -> Path:
     """``<cache_dir>/prep/<seq>-<key>``."""
     return Path(cache_dir) / "prep" / f"{seq.seq_id}-{cache_key(seq, config)}"
+
+
+# --------------------------------------------------------------------------- locks, temp files
+
+
+@contextlib.contextmanager
+def file_lock(path: PathLike) -> Iterator[None]:
+    """Hold an exclusive ``fcntl.flock`` on ``path`` (created if missing) for the block.
+
+    Blocks while another process (or another open of the file) holds it. The lock file is
+    left in place: removing it would let a third process lock a new file while the second
+    still holds the old one. Local file systems only (flock is advisory and per host).
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        yield
+    finally:
+        os.close(fd)  # closing releases the lock
+
+
+_TMP_PID = re.compile(r"\.tmp-(\d+)$")
+
+
+def _pid_alive(pid: int) -> bool:
+    if pid == os.getpid():
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True  # someone else's live process
+    return True
+
+
+def remove_dead_temp_files(folder: PathLike, include_own: bool = False) -> list[Path]:
+    """Delete ``*.tmp-<pid>`` files in ``folder`` whose writer ``pid`` is dead; returns them.
+
+    A live writer's file is never touched. ``include_own`` also removes this process's own
+    (left by an earlier, interrupted attempt; call it only while holding the folder's lock).
+    """
+    removed = []
+    for p in Path(folder).glob("*.tmp-*"):
+        m = _TMP_PID.search(p.name)
+        if m is None:
+            continue
+        pid = int(m.group(1))
+        if (include_own and pid == os.getpid()) or not _pid_alive(pid):
+            p.unlink(missing_ok=True)
+            removed.append(p)
+    return removed
+
+
+def _tmp_name(path: Path) -> Path:
+    return path.with_name(f"{path.name}.tmp-{os.getpid()}")
 
 
 # --------------------------------------------------------------------------- entry
@@ -234,6 +403,23 @@ class CacheEntry:
         return int(w), int(h)
 
     @property
+    def frame_size(self) -> tuple[int, int]:
+        """``(W, H)`` of the resampled full frame the crop was cut from."""
+        W, H = self.manifest.get("image_size", (0, 0))
+        return int(W), int(H)
+
+    @property
+    def native_image_size(self) -> tuple[int, int]:
+        """``(W, H)`` of the sequence's image_2 files."""
+        W, H = self.manifest.get("native_image_size", (0, 0))
+        return int(W), int(H)
+
+    @property
+    def has_poses(self) -> bool:
+        """False for sequences without ground truth: ``targets`` and ``poses`` are None."""
+        return "poses" in self.manifest["arrays"]
+
+    @property
     def has_flow(self) -> bool:
         return "flow" in self.manifest["arrays"]
 
@@ -249,8 +435,8 @@ class CacheEntry:
     rgb = property(lambda self: self._array("rgb"), doc="(N, 3, h, w) uint8")
     flow = property(lambda self: self._array("flow"), doc="(N-1, 2, h, w) float16 pixels or None")
     depth = property(lambda self: self._array("depth"), doc="(N, 1, h, w) float16 metres or None")
-    targets = property(lambda self: self._array("targets"), doc="(N-1, 3) float64")
-    poses = property(lambda self: self._array("poses"), doc="(N, 4, 4) float64")
+    targets = property(lambda self: self._array("targets"), doc="(N-1, 3) float64 or None")
+    poses = property(lambda self: self._array("poses"), doc="(N, 4, 4) float64 or None")
     flow_stats = property(lambda self: self._array("flow_stats"), doc="(N-1, 2, 5) float64")
     depth_stats = property(lambda self: self._array("depth_stats"), doc="(N, 5) float64")
 
@@ -304,17 +490,6 @@ def _make_flow(config: PrepConfig) -> Callable[[np.ndarray, np.ndarray], np.ndar
     )
 
 
-def _store_flow(
-    i: int, pending: Future, flow: np.ndarray, stats: np.ndarray, window: tuple[slice, slice]
-) -> None:
-    """Crop, store as float16 and summarise the flow of pair (i, i+1) once it is computed."""
-    f = pending.result()  # (H, W, 2) float32 pixels, computed on the full frame for context
-    fi = np.asarray(f[window], dtype=np.float16).transpose(2, 0, 1)  # (2, h, w)
-    flow[i] = fi
-    for a in range(2):
-        stats[i, a] = _frame_stats(fi[a])
-
-
 def _frame_stats(x: np.ndarray) -> np.ndarray:
     """``(5,)`` (count, sum, sumsq, min, max) of ``x`` in float64; min/max are +-inf when empty."""
     x = x.astype(np.float64).ravel()
@@ -333,7 +508,7 @@ def _fsync(path: Path) -> None:
 
 
 def _write_npy(path: Path, arr: np.ndarray) -> None:
-    tmp = path.with_name(f"{path.name}.tmp-{os.getpid()}")
+    tmp = _tmp_name(path)
     with open(tmp, "wb") as f:
         np.save(f, np.ascontiguousarray(arr))
         f.flush()
@@ -341,23 +516,73 @@ def _write_npy(path: Path, arr: np.ndarray) -> None:
     os.replace(tmp, path)
 
 
-def _progress(enabled: bool):
+class _NpyStream:
+    """A ``(N, ...)`` ``.npy`` file written one frame at a time, in order, without a memory map.
+
+    The header (and the file's full size) come from ``np.lib.format.open_memmap``; frames are
+    then appended with sequential writes, so written pages go to the page cache, not to this
+    process's resident set.
+    """
+
+    def __init__(self, path: Path, shape: tuple[int, ...], dtype: Any) -> None:
+        self.path, self.shape, self.dtype = path, tuple(shape), np.dtype(dtype)
+        mm = np.lib.format.open_memmap(path, mode="w+", dtype=self.dtype, shape=self.shape)
+        offset = mm.offset
+        del mm
+        self._f = open(path, "r+b")  # noqa: SIM115 - closed in close()
+        self._f.seek(offset)
+        self.count = 0
+
+    def append(self, frame: np.ndarray) -> None:
+        frame = np.ascontiguousarray(frame, dtype=self.dtype)
+        if frame.shape != self.shape[1:] or self.count >= self.shape[0]:
+            raise ValueError(
+                f"{self.path}: frame {self.count} of shape {frame.shape}; expected "
+                f"{self.shape[1:]} and at most {self.shape[0]} frames"
+            )
+        self._f.write(memoryview(frame).cast("B"))
+        self.count += 1
+
+    def close(self) -> None:
+        if self._f.closed:
+            return
+        self._f.flush()
+        if self.count == self.shape[0]:
+            os.fsync(self._f.fileno())
+        self._f.close()
+        if self.count != self.shape[0]:
+            raise RuntimeError(f"{self.path}: {self.count} of {self.shape[0]} frames written")
+
+
+def frame_progress(enabled: bool, unit: str = "frames"):
+    """A rich progress bar with count, frames per second and time left."""
     from rich.progress import (
         BarColumn,
         MofNCompleteColumn,
         Progress,
+        ProgressColumn,
         TextColumn,
         TimeRemainingColumn,
     )
+    from rich.text import Text
+
+    class RateColumn(ProgressColumn):
+        def render(self, task) -> Text:
+            speed = task.finished_speed or task.speed
+            return Text("" if speed is None else f"{speed:.1f} {unit}/s")
 
     return Progress(
         TextColumn("[bold]{task.description}"),
         BarColumn(),
         MofNCompleteColumn(),
+        RateColumn(),
         TimeRemainingColumn(),
         disable=not enabled,
         transient=False,
     )
+
+
+_progress = frame_progress  # the name older callers used
 
 
 def build_sequence_cache(
@@ -369,20 +594,22 @@ def build_sequence_cache(
     missing_modality: MissingPolicy = "skip",
     progress: bool = True,
     force: bool = False,
+    require_poses: bool = True,
 ) -> CacheEntry | None:
     """Build (or reuse) the cache of one sequence; returns None when it is skipped.
 
     A sequence without ``velodyne/`` while ``config.depth`` is set is skipped with a
     :class:`~egofusion.data.kitti.MissingLidarWarning` naming it (``missing_modality="skip"``)
     or raises :class:`MissingModality` (``"error"``). A valid existing folder is reused unless
-    ``force``.
+    ``force``. ``require_poses=False`` accepts sequences without ``poses/NN.txt`` (KITTI
+    11-21): their entry has no targets or poses. Concurrent callers on one folder build it once
+    (the others wait on its lock, then load it).
     """
-    from egofusion.data.depth import project_lidar
     from egofusion.data.kitti import MissingLidarWarning, open_sequence
 
     if missing_modality not in ("skip", "error"):
         raise ValueError(f"missing_modality={missing_modality!r}; expected 'skip' or 'error'")
-    seq = open_sequence(root, seq_id, require_poses=True)
+    seq = open_sequence(root, seq_id, require_poses=require_poses)
     if config.depth and not seq.has_velodyne:
         msg = f"sequence {seq.seq_id} has no velodyne/ folder ({seq.path}) but depth was requested"
         if missing_modality == "error":
@@ -391,8 +618,8 @@ def build_sequence_cache(
         return None
 
     n = _n_frames(seq, config)
-    box = _crop_box(seq)
-    payload = _key_payload(seq, config, n, box)
+    plan = resample_plan_for(seq, config)
+    payload = _key_payload(seq, config, n, plan)
     key = _hash(payload)
     folder = Path(cache_dir) / "prep" / f"{seq.seq_id}-{key}"
     if not force:
@@ -400,86 +627,163 @@ def build_sequence_cache(
             return load_cache(folder, expected_key=key)
         except CacheInvalid:
             pass
+    with file_lock(folder.with_name(folder.name + ".lock")):
+        if not force:  # another process may have built it while this one waited
+            try:
+                entry = load_cache(folder, expected_key=key)
+                log.info("sequence %s: reusing %s (built by another process)", seq_id, folder)
+                return entry
+            except CacheInvalid:
+                pass
+        return _build_locked(seq, config, n, plan, payload, key, folder, progress)
 
+
+def _load_image_task(seq: Any, i: int, plan: ResamplePlan, config: PrepConfig, gray: bool):
+    """Frame i: decode, degrade, resample; ``((3, h, w) uint8 crop, flow input)``."""
+    import cv2
+
+    from egofusion.data.crop import resize_image
+
+    img = seq.image(i)  # (H, W, 3) uint8
+    if config.degradation is not None:
+        img = config.degradation.apply_image(img, i)
+    img = resize_image(img, plan.size)
+    top, left, h, w = plan.crop_box
+    rgb = np.ascontiguousarray(img[top : top + h, left : left + w].transpose(2, 0, 1))
+    flow_in = cv2.cvtColor(img, cv2.COLOR_RGB2GRAY) if gray else img
+    return rgb, flow_in
+
+
+def _depth_task(seq: Any, i: int, P2_crop, T_cam0_velo, size, config: PrepConfig):
+    """Frame i's depth ``(h, w)`` float16 in the crop and its stats ``(5,)``."""
+    from egofusion.data.depth import project_lidar
+
+    scan = seq.scan(i)
+    if config.degradation is not None:
+        scan = config.degradation.apply_scan(scan, i)
+    di = project_lidar(scan, P2_crop, T_cam0_velo, size, config.min_depth).astype(np.float16)
+    return di, _frame_stats(di[di > 0])
+
+
+def _flow_task(flow_fn, a: np.ndarray, b: np.ndarray, window: tuple[slice, slice]):
+    """Pair flow on the full (resampled) frame, for context, then cropped: ``(2, h, w)``."""
+    f = flow_fn(a, b)  # (H', W', 2) float32 pixels
+    fi = np.ascontiguousarray(np.asarray(f[window], dtype=np.float16).transpose(2, 0, 1))
+    return fi, np.stack([_frame_stats(fi[0]), _frame_stats(fi[1])])
+
+
+def _build_locked(
+    seq: Any,
+    config: PrepConfig,
+    n: int,
+    plan: ResamplePlan,
+    payload: dict,
+    key: str,
+    folder: Path,
+    progress: bool,
+) -> CacheEntry:
+    """Build ``folder`` from scratch; the caller holds the folder's lock."""
     folder.mkdir(parents=True, exist_ok=True)
     # Invalidate first: from here on the folder is not loadable until the new manifest lands.
     (folder / MANIFEST).unlink(missing_ok=True)
-    for stale in folder.glob("*.tmp-*"):
-        stale.unlink(missing_ok=True)
+    remove_dead_temp_files(folder, include_own=True)
 
     t0 = time.perf_counter()
-    top, left, h, w = box
-    rows, cols = slice(top, top + h), slice(left, left + w)
-    poses = np.asarray(seq.poses[:n], dtype=np.float64)
-    targets = relative_targets(poses)
+    top, left, h, w = plan.crop_box
+    window = (slice(top, top + h), slice(left, left + w))
+    has_gt = seq.poses is not None
+    poses = np.asarray(seq.poses[:n], dtype=np.float64) if has_gt else None
 
-    tmp: dict[str, Path] = {}
-    arrays: dict[str, np.ndarray] = {}
+    streams: dict[str, _NpyStream] = {}
 
-    def open_tmp(name: str, shape: tuple[int, ...], dtype: Any) -> np.ndarray:
-        tmp[name] = folder / f"{name}.npy.tmp-{os.getpid()}"
-        arrays[name] = np.lib.format.open_memmap(tmp[name], mode="w+", dtype=dtype, shape=shape)
-        return arrays[name]
+    def open_stream(name: str, shape: tuple[int, ...], dtype: Any) -> _NpyStream:
+        streams[name] = _NpyStream(_tmp_name(folder / f"{name}.npy"), shape, dtype)
+        return streams[name]
 
-    rgb = open_tmp("rgb", (n, 3, h, w), np.uint8)
-    flow = open_tmp("flow", (n - 1, 2, h, w), np.float16) if config.flow else None
-    depth = open_tmp("depth", (n, 1, h, w), np.float16) if config.depth else None
     flow_stats = np.zeros((n - 1, 2, 5)) if config.flow else None
     depth_stats = np.zeros((n, 5)) if config.depth else None
     flow_fn = _make_flow(config) if config.flow else None
-    # Project straight into the crop: shifting the principal point by the crop corner gives
-    # exactly project-then-crop (integer shift of the pixel grid) and drops the points outside
-    # the crop before the z-buffer sort, the dominant cost of preprocessing.
+    gray = config.flow_method in ("dis", "farneback")
+    # Project straight into the crop of the resampled image: P2 scaled with the resize, then
+    # the principal point shifted by the crop corner (exactly project-then-crop), which drops
+    # the points outside the crop before the z-buffer.
     T_crop_img = np.array([[1.0, 0.0, -left], [0.0, 1.0, -top], [0.0, 0.0, 1.0]])
-    P2_crop, T_cam0_velo = T_crop_img @ seq.calib.P2, seq.calib.T_cam0_velo
+    P2_crop = T_crop_img @ plan.scale_P(seq.calib.P2)
+    T_cam0_velo = seq.calib.T_cam0_velo
 
-    degradation = config.degradation
+    try:
+        rgb_out = open_stream("rgb", (n, 3, h, w), np.uint8)
+        flow_out = open_stream("flow", (n - 1, 2, h, w), np.float16) if config.flow else None
+        depth_out = open_stream("depth", (n, 1, h, w), np.float16) if config.depth else None
+        # Decoding/resampling and depth run ahead in two threads, flow of the previous pair
+        # in a third (one thread keeps the flow object single-user); this thread writes in
+        # order. At most _LOOKAHEAD frames and 2 flows are in flight: memory flat in N.
+        with (
+            frame_progress(progress) as bar,
+            ThreadPoolExecutor(max_workers=2, thread_name_prefix="prep-read") as read_pool,
+            ThreadPoolExecutor(max_workers=1, thread_name_prefix="prep-flow") as flow_pool,
+        ):
+            task = bar.add_task(f"prep {seq.seq_id} ({Path(seq.root).name})", total=n)
+            images: dict[int, Future] = {}
+            depths: dict[int, Future] = {}
+            flows: collections.deque[tuple[int, Future]] = collections.deque()
 
-    # Optical flow dominates preprocessing; OpenCV releases the GIL, so one worker thread
-    # computes the flow of pair (t-1, t) while this thread reads frame t+1, projects its
-    # depth and writes the arrays (one thread keeps the flow object single-user).
-    prev, pending = None, None
-    with _progress(progress) as bar, ThreadPoolExecutor(max_workers=1) as flow_pool:
-        task = bar.add_task(f"prep {seq.seq_id} ({seq.root.name})", total=n)
-        for i in range(n):
-            img = seq.image(i)  # (H, W, 3) uint8
-            if degradation is not None:
-                img = degradation.apply_image(img, i)
-            if flow is not None and prev is not None:
-                submitted = flow_pool.submit(flow_fn, prev, img)
-                if pending is not None:
-                    _store_flow(*pending, flow, flow_stats, (rows, cols))
-                pending = (i - 1, submitted)
-            rgb[i] = img[rows, cols].transpose(2, 0, 1)
-            if depth is not None:
-                scan = seq.scan(i)
-                if degradation is not None:
-                    scan = degradation.apply_scan(scan, i)
-                d = project_lidar(scan, P2_crop, T_cam0_velo, (w, h), config.min_depth)
-                di = d.astype(np.float16)  # (h, w) metres, 0 = no return
-                depth[i, 0] = di
-                valid = di[di > 0]
-                depth_stats[i] = _frame_stats(valid)
-            prev = img
-            bar.advance(task)
-        if pending is not None:
-            _store_flow(*pending, flow, flow_stats, (rows, cols))
+            def submit(j: int) -> None:
+                if j >= n:
+                    return
+                images[j] = read_pool.submit(_load_image_task, seq, j, plan, config, gray)
+                if depth_out is not None:
+                    depths[j] = read_pool.submit(
+                        _depth_task, seq, j, P2_crop, T_cam0_velo, (w, h), config
+                    )
 
-    for arr in arrays.values():
-        arr.flush()
-    arrays.clear()  # close the memmaps before moving the files
-    del rgb, flow, depth
-    for name, path in tmp.items():
-        _fsync(path)
-        os.replace(path, folder / f"{name}.npy")
-    _write_npy(folder / "targets.npy", targets)
-    _write_npy(folder / "poses.npy", poses)
+            def store_flow() -> None:
+                j, fut = flows.popleft()
+                fi, st = fut.result()
+                flow_out.append(fi)
+                flow_stats[j] = st
+
+            for j in range(_LOOKAHEAD):
+                submit(j)
+            prev = None
+            for i in range(n):
+                rgb, flow_in = images.pop(i).result()
+                submit(i + _LOOKAHEAD)
+                if flow_out is not None and prev is not None:
+                    flows.append(
+                        (i - 1, flow_pool.submit(_flow_task, flow_fn, prev, flow_in, window))
+                    )
+                rgb_out.append(rgb)
+                if depth_out is not None:
+                    di, st = depths.pop(i).result()
+                    depth_out.append(di[None])
+                    depth_stats[i] = st
+                while flows and (flows[0][1].done() or len(flows) > 2):
+                    store_flow()
+                prev = flow_in
+                bar.advance(task)
+            while flows:
+                store_flow()
+        for stream in streams.values():
+            stream.close()
+    except BaseException:
+        for stream in streams.values():
+            with contextlib.suppress(Exception):
+                stream._f.close()
+        remove_dead_temp_files(folder, include_own=True)
+        raise
+
+    for name, stream in streams.items():
+        os.replace(stream.path, folder / f"{name}.npy")
+    if has_gt:
+        _write_npy(folder / "targets.npy", relative_targets(poses))
+        _write_npy(folder / "poses.npy", poses)
     if flow_stats is not None:
         _write_npy(folder / "flow_stats.npy", flow_stats)
     if depth_stats is not None:
         _write_npy(folder / "depth_stats.npy", depth_stats)
 
-    names = ["rgb", "targets", "poses"]
+    names = ["rgb"] + (["targets", "poses"] if has_gt else [])
     names += ["flow", "flow_stats"] if config.flow else []
     names += ["depth", "depth_stats"] if config.depth else []
     info = {}
@@ -497,25 +801,38 @@ def build_sequence_cache(
     if depth_stats is not None:
         tot = _combine(depth_stats[:, None, :])[0]
         stats["depth"] = {c: float(tot[j]) for j, c in enumerate(STAT_COLUMNS)}
+    seconds = time.perf_counter() - t0
     manifest = {
         "complete": True,
         "format_version": CACHE_FORMAT_VERSION,
         "key": key,
         "sequence": seq.seq_id,
         "n_frames": n,
-        "crop_box": list(box),
+        "crop_box": list(plan.crop_box),
+        "image_size": list(plan.size),
+        "native_image_size": list(plan.native_size),
+        "has_poses": has_gt,
         "source": payload,
         "arrays": info,
         "stats": stats,
-        "build_seconds": round(time.perf_counter() - t0, 3),
+        "build_seconds": round(seconds, 3),
+        "build_pid": os.getpid(),
         "created": time.strftime("%Y-%m-%dT%H:%M:%S"),
     }
-    mtmp = folder / f"{MANIFEST}.tmp-{os.getpid()}"
+    mtmp = _tmp_name(folder / MANIFEST)
     with open(mtmp, "w") as f:
         json.dump(manifest, f, indent=1)
         f.flush()
         os.fsync(f.fileno())
     os.replace(mtmp, folder / MANIFEST)
+    log.info(
+        "sequence %s: built %s, %d frames in %.1f s (%.1f frames/s)",
+        seq.seq_id,
+        folder,
+        n,
+        seconds,
+        n / max(seconds, 1e-9),
+    )
     return load_cache(folder, expected_key=key)
 
 
@@ -542,11 +859,17 @@ def _init_worker() -> None:
 
 
 def _build_worker(args: tuple) -> tuple[str, str | None, list[str]]:
-    root, seq_id, cache_dir, config, missing_modality = args
+    root, seq_id, cache_dir, config, missing_modality, require_poses = args
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         entry = build_sequence_cache(
-            root, seq_id, cache_dir, config, missing_modality=missing_modality, progress=False
+            root,
+            seq_id,
+            cache_dir,
+            config,
+            missing_modality=missing_modality,
+            progress=False,
+            require_poses=require_poses,
         )
     return seq_id, None if entry is None else str(entry.path), [str(w.message) for w in caught]
 
@@ -560,6 +883,7 @@ def build_caches(
     missing_modality: MissingPolicy = "skip",
     num_workers: int = 0,
     progress: bool = True,
+    require_poses: bool = True,
 ) -> dict[str, CacheEntry]:
     """Build or reuse the caches of several sequences; skipped ones are absent from the result.
 
@@ -573,7 +897,13 @@ def build_caches(
     if num_workers <= 1:
         for s in seq_ids:
             entry = build_sequence_cache(
-                root, s, cache_dir, config, missing_modality=missing_modality, progress=progress
+                root,
+                s,
+                cache_dir,
+                config,
+                missing_modality=missing_modality,
+                progress=progress,
+                require_poses=require_poses,
             )
             if entry is not None:
                 out[s] = entry
@@ -581,7 +911,7 @@ def build_caches(
 
     todo = []
     for s in seq_ids:
-        entry = _try_existing(root, s, cache_dir, config)
+        entry = _try_existing(root, s, cache_dir, config, require_poses)
         if entry is not None:
             out[s] = entry
         else:
@@ -589,7 +919,9 @@ def build_caches(
     if todo:
         if config.depth and missing_modality == "error":
             _check_velodyne(root, todo)
-        jobs = [(str(root), s, str(cache_dir), config, missing_modality) for s in todo]
+        jobs = [
+            (str(root), s, str(cache_dir), config, missing_modality, require_poses) for s in todo
+        ]
         with (
             ProcessPoolExecutor(
                 min(num_workers, len(jobs)),
@@ -612,10 +944,12 @@ def build_caches(
     return {s: out[s] for s in seq_ids if s in out}
 
 
-def _try_existing(root: PathLike, seq_id: str, cache_dir: PathLike, config: PrepConfig):
+def _try_existing(
+    root: PathLike, seq_id: str, cache_dir: PathLike, config: PrepConfig, require_poses: bool
+):
     from egofusion.data.kitti import open_sequence
 
-    seq = open_sequence(root, seq_id)
+    seq = open_sequence(root, seq_id, require_poses=require_poses)
     if config.depth and not seq.has_velodyne:
         return None
     folder = cache_folder(cache_dir, seq, config)
@@ -629,7 +963,7 @@ def _check_velodyne(root: PathLike, seq_ids: Sequence[str]) -> None:
     from egofusion.data.kitti import open_sequence
 
     for s in seq_ids:
-        seq = open_sequence(root, s)
+        seq = open_sequence(root, s, require_poses=False)
         if not seq.has_velodyne:
             raise MissingModality(
                 f"sequence {s} has no velodyne/ folder ({seq.path}) but depth was requested; "

@@ -14,6 +14,7 @@ them. torch is imported only for RAFT, so the cv2 methods keep this module numpy
 from __future__ import annotations
 
 import functools
+import hashlib
 import os
 from pathlib import Path
 from typing import Any
@@ -28,6 +29,8 @@ __all__ = [
     "FlowEstimator",
     "compute_flow",
     "default_raft_weights_path",
+    "raft_weights_path",
+    "weights_digest",
 ]
 
 FLOW_METHODS = ("dis", "farneback", "raft_small", "raft_large")
@@ -57,6 +60,34 @@ def default_raft_weights_path(method: str) -> Path:
     enum = getattr(optical_flow, _RAFT_WEIGHTS_ENUM[method])
     filename = os.path.basename(enum.DEFAULT.url)
     return Path(torch.hub.get_dir()) / "checkpoints" / filename
+
+
+def raft_weights_path(method: str, raft_weights: str | os.PathLike | None = None) -> Path:
+    """The RAFT weight file a :class:`FlowEstimator` of ``method`` loads: ``raft_weights`` if
+    given (``data.raft_weights``), else torchvision's hub-cache file."""
+    return Path(raft_weights) if raft_weights else default_raft_weights_path(method)
+
+
+@functools.lru_cache(maxsize=8)
+def _digest(path: str, size: int, mtime_ns: int) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def weights_digest(path: str | os.PathLike) -> str | None:
+    """sha256 of a weight file's contents (None when it is missing), for cache keys.
+
+    Remembered per (path, size, mtime) so a run hashes each file once (~20 ms for RAFT large).
+    """
+    path = Path(path)
+    try:
+        st = path.stat()
+    except FileNotFoundError:
+        return None
+    return _digest(str(path.resolve()), st.st_size, st.st_mtime_ns)
 
 
 def _to_gray(img: np.ndarray) -> np.ndarray:
@@ -116,7 +147,7 @@ class FlowEstimator:
         import torch
         from torchvision.models import optical_flow
 
-        path = Path(raft_weights) if raft_weights else default_raft_weights_path(self.method)
+        path = raft_weights_path(self.method, raft_weights)
         if not path.is_file():
             enum = _RAFT_WEIGHTS_ENUM[self.method]
             raise FlowWeightsMissing(
