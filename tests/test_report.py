@@ -13,7 +13,7 @@ import pytest
 import yaml
 
 from egofusion import report
-from egofusion.metrics.odometry import METRIC_KEYS
+from egofusion.constants import METRIC_KEYS
 
 # conf/config.yaml: hydra.job.config.override_dirname.exclude_keys
 EXCLUDE_KEYS = [
@@ -129,8 +129,8 @@ def test_report_over_half_finished_multirun(multirun, capsys):
     assert list(df.columns) == ["group", "optimizer", *report.SUMMARY_COLUMNS]
     assert list(df["optimizer"]) == ["adamw", "sgd"]  # one row per configuration, seeds pooled
     adamw, sgd = df.iloc[0], df.iloc[1]
-    assert adamw["n_seeds"] == 2 and adamw["seeds"] == "1,2" and adamw["n_incomplete"] == 0
-    assert sgd["n_seeds"] == 1 and sgd["n_incomplete"] == 1 and sgd["model"] == "fusion"
+    assert adamw["n"] == 2 and adamw["seeds"] == "1,2" and adamw["n_incomplete"] == 0
+    assert sgd["n"] == 1 and sgd["n_incomplete"] == 1 and sgd["model"] == "fusion"
 
     # mean ± std (sample std) over seeds
     assert adamw["rpe_trans_mean"] == pytest.approx(0.15)
@@ -173,7 +173,7 @@ def test_group_by_a_resolved_config_key(multirun, tmp_path):
     df = _csv(out / "report.csv")
     assert list(df["data.batch_size"]) == [4, 8]
     # batch 4 = seed 1 of both optimizers, batch 8 = adamw seed 2 (sgd seed 2 is incomplete)
-    assert list(df["n_seeds"]) == [2, 1]
+    assert list(df["n"]) == [2, 1]
     assert df.iloc[0]["rpe_trans_mean"] == pytest.approx((0.10 + 0.50) / 2)
     assert df.iloc[1]["rpe_trans_mean"] == pytest.approx(0.20)
     assert "Grouped by (--group-by): `data.batch_size` (4, 8)" in (out / "report.md").read_text()
@@ -222,7 +222,7 @@ def test_one_configuration_many_seeds(tmp_path):
     assert rep.summary.iloc[0]["rpe_trans_mean"] == pytest.approx(0.2)
     assert rep.summary.iloc[0]["rpe_trans_std"] == pytest.approx(0.1)
     assert "Varied parameters: none" in rep.markdown.read_text()
-    assert not rep.figures.get("Loss curves per group (train solid, val dashed)")  # no events
+    assert not [c for c in rep.figures if c.startswith("Loss curves")]  # no events
 
 
 def test_robustness_tables_are_aggregated(tmp_path):
@@ -247,7 +247,7 @@ def test_robustness_tables_are_aggregated(tmp_path):
 
 def test_resumed_run_keeps_the_last_value_per_step():
     events = [(1.0, 9, 1.0), (2.0, 19, 0.8), (3.0, 19, 0.7), (4.0, 29, 0.6)]
-    steps, values = report._merge_steps(events)
+    steps, values = report.runs.merge_steps(events)
     np.testing.assert_array_equal(steps, [9, 19, 29])
     np.testing.assert_allclose(values, [1.0, 0.7, 0.6])
 
@@ -277,3 +277,184 @@ def test_empty_folder_exits_2_naming_it(tmp_path, capsys):
 def test_unknown_group_by_key_exits_2(multirun, tmp_path, capsys):
     assert report.main([str(multirun), "--group-by", "no.such.key", "--out", str(tmp_path)]) == 2
     assert "no.such.key" in capsys.readouterr().err
+
+
+# ------------------------------------------------------------------ seeds and significance
+# Per seed: test rpe_trans clearly apart (adamw lower), test t_rel drawn from one distribution
+# (the same values in another order), val/score from summary.json.
+SEEDS = (1, 2, 3, 4)
+STUDY = {
+    "adamw": {"rpe": [0.10, 0.12, 0.11, 0.13], "t_rel": [2.0, 3.0, 4.0, 5.0]},
+    "sgd": {"rpe": [0.30, 0.33, 0.31, 0.32], "t_rel": [4.0, 2.0, 5.0, 3.0]},
+}
+VAL_SCORE = {"adamw": [0.50, 0.55, 0.60, 0.52], "sgd": [0.90, 0.80, 0.85, 0.95]}
+
+
+def _summary_json(run_dir: Path, score: float) -> None:
+    summary = {
+        "optimized_metric": "val/score",
+        "value": score,
+        "best_epoch": 2,
+        "val": {"rpe_trans": 0.6 * score, "rpe_rot": 0.4 * score, "score": score},
+    }
+    (run_dir / "summary.json").write_text(json.dumps(summary))
+
+
+def _study(root: Path, seeds=SEEDS, configs=STUDY) -> Path:
+    for opt, values in configs.items():
+        for i, seed in enumerate(seeds):
+            run = make_run(
+                root / f"optimizer={opt},seed={seed}",
+                [f"optimizer={opt}", f"seed={seed}"],
+                choices={"optimizer": opt},
+                metrics=_metrics(values["rpe"][i], values["t_rel"][i]),
+            )
+            _summary_json(run, VAL_SCORE.get(opt, VAL_SCORE["sgd"])[i])
+    return root
+
+
+def _welch_by_hand(a, b) -> float:
+    """Two-sided p of Welch's test from the textbook formulas (no ttest_ind)."""
+    from scipy.stats import t as student_t
+
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    va, vb = a.var(ddof=1) / a.size, b.var(ddof=1) / b.size
+    t = (a.mean() - b.mean()) / math.sqrt(va + vb)
+    df = (va + vb) ** 2 / (va**2 / (a.size - 1) + vb**2 / (b.size - 1))
+    return 2.0 * student_t.sf(abs(t), df)
+
+
+def test_confidence_intervals_and_n_per_configuration(tmp_path):
+    from scipy.stats import t as student_t
+
+    rep = report.write_report(_study(tmp_path))
+    df = _csv(rep.csv)
+    assert list(df["optimizer"]) == ["adamw", "sgd"] and list(df["n"]) == [4, 4]
+    assert list(df["seeds"]) == ["1,2,3,4"] * 2
+    for (_, row), opt in zip(df.iterrows(), STUDY, strict=True):
+        for prefix, values in (
+            ("rpe_trans", STUDY[opt]["rpe"]),
+            ("t_rel", STUDY[opt]["t_rel"]),
+            ("val_score", VAL_SCORE[opt]),
+        ):
+            mean, sd = np.mean(values), np.std(values, ddof=1)
+            half = student_t.ppf(0.975, len(values) - 1) * sd / math.sqrt(len(values))
+            assert row[f"{prefix}_mean"] == pytest.approx(mean)
+            assert row[f"{prefix}_std"] == pytest.approx(sd)
+            assert row[f"{prefix}_ci_low"] == pytest.approx(mean - half)
+            assert row[f"{prefix}_ci_high"] == pytest.approx(mean + half)
+    # the interval of 4 seeds is wider than mean ± 2 std / sqrt(n) (t_3 = 3.18 > 1.96)
+    adamw = df.iloc[0]
+    assert adamw["rpe_trans_ci_high"] - adamw["rpe_trans_mean"] > 1.96 * adamw[
+        "rpe_trans_std"
+    ] / math.sqrt(4)
+    text = rep.markdown.read_text()
+    assert "## 95 % confidence intervals over seeds" in text
+    assert "4 from summary.json" not in text and "8 from summary.json" in text
+
+
+def test_welch_verdicts_different_and_equal_distributions(tmp_path):
+    rep = report.write_report(_study(tmp_path))
+    (rpe,) = rep.tests["rpe_trans"]
+    p = _welch_by_hand(STUDY["adamw"]["rpe"], STUDY["sgd"]["rpe"])
+    assert rpe.best == "adamw" and rpe.other == "sgd" and rpe.p == pytest.approx(p)
+    assert rpe.p < 0.001 and rpe.significant
+    assert rpe.verdict == "adamw < sgd on test RPE (p < 0.001)"
+    (t_rel,) = rep.tests["t_rel"]
+    assert t_rel.p == pytest.approx(1.0) and not t_rel.significant
+    assert t_rel.verdict == "adamw vs sgd on test t_rel: not established (p = 1)"
+    (score,) = rep.tests["val_score"]
+    assert score.significant and score.p == pytest.approx(
+        _welch_by_hand(VAL_SCORE["adamw"], VAL_SCORE["sgd"])
+    )
+    text = rep.markdown.read_text()
+    assert "## Significance" in text and "cannot rank" not in text
+    assert f"- {rpe.verdict}" in text and f"- {t_rel.verdict}" in text
+
+
+def test_moderate_difference_reports_its_p_value(tmp_path):
+    """Overlapping seeds: the verdict carries the p-value from the Welch formula."""
+    configs = {
+        "adamw": {"rpe": [0.10, 0.14, 0.12, 0.16], "t_rel": [1.0] * 4},
+        "sgd": {"rpe": [0.12, 0.17, 0.15, 0.19], "t_rel": [1.0, 1.1, 0.9, 1.0]},
+    }
+    rep = report.write_report(_study(tmp_path, configs=configs))
+    (rpe,) = rep.tests["rpe_trans"]
+    p = _welch_by_hand(configs["adamw"]["rpe"], configs["sgd"]["rpe"])
+    assert 0.05 < p < 0.5 and rpe.p == pytest.approx(p)
+    assert (
+        rpe.verdict == f"adamw vs sgd on test RPE: not established (p = {report.stats.format_p(p)})"
+    )
+
+
+def test_one_seed_per_configuration_cannot_rank(tmp_path, capsys):
+    root = _study(tmp_path, seeds=(1,))
+    assert report.main([str(root)]) == 0
+    rep_text = (root / "report.md").read_text()
+    assert "cannot rank" in rep_text
+    assert "adamw vs sgd on test RPE: cannot compare: n = 1 and 1 seeds" in rep_text
+    assert list(_csv(root / "report.csv")["n"]) == [1, 1]
+    assert "cannot rank" in capsys.readouterr().out
+
+
+def test_three_configurations_best_against_each_other_holm_adjusted(tmp_path):
+    configs = {
+        "adam": {"rpe": [0.20, 0.22, 0.21, 0.23], "t_rel": [1.0, 2.0, 3.0, 4.0]},
+        "adamw": {"rpe": [0.10, 0.12, 0.11, 0.13], "t_rel": [1.0, 2.0, 3.0, 4.0]},
+        "sgd": {"rpe": [0.30, 0.33, 0.31, 0.32], "t_rel": [1.0, 2.0, 3.0, 4.0]},
+    }
+    rep = report.write_report(_study(tmp_path, configs=configs))
+    tests = rep.tests["rpe_trans"]
+    assert [(c.best, c.other) for c in tests] == [("adamw", "adam"), ("adamw", "sgd")]
+    raw = [_welch_by_hand(configs["adamw"]["rpe"], configs[o]["rpe"]) for o in ("adam", "sgd")]
+    lo, hi = sorted(raw)
+    expected = {lo: min(1.0, 2 * lo), hi: max(min(1.0, 2 * lo), hi)}  # Holm, m = 2
+    for c, p in zip(tests, raw, strict=True):
+        assert c.p == pytest.approx(p) and c.p_adjusted == pytest.approx(expected[p])
+        assert c.significant and "Holm-adjusted" in c.verdict
+    assert all(not c.significant for c in rep.tests["t_rel"])  # identical distributions
+
+
+def test_holm_and_describe_edge_cases():
+    assert report.stats.holm([0.01, 0.04, 0.03]) == pytest.approx([0.03, 0.06, 0.06])
+    adj = report.stats.holm([math.nan, 0.02])
+    assert math.isnan(adj[0]) and adj[1] == pytest.approx(0.02)
+    one = report.describe([0.3, math.nan, None])
+    assert one.n == 1 and one.mean == 0.3 and math.isnan(one.std) and math.isnan(one.ci_low)
+    assert report.describe([]).n == 0
+    # identical seeds in both configurations: no test is possible, and the verdict says so
+    (same,) = report.compare({"a": [1.0, 1.0], "b": [2.0, 2.0]}, "ate", "test ATE")
+    assert math.isnan(same.p) and "no spread over seeds" in same.verdict
+
+
+def test_val_score_sources_summary_events_and_rpe_events(tmp_path):
+    """summary.json first; old runs fall back to the best val/score event, or to val/score
+    recomputed from the logged val/rpe_trans and val/rpe_rot; NaN where none exists."""
+    from torch.utils.tensorboard import SummaryWriter
+
+    from egofusion.constants import val_score
+
+    new = make_run(tmp_path / "new", ["seed=1"], metrics=_metrics(0.1, 1.0))
+    _summary_json(new, 0.42)
+    old = make_run(tmp_path / "old", ["seed=2"], metrics=_metrics(0.1, 1.0))
+    rpe_only = make_run(tmp_path / "rpe_only", ["seed=3"], metrics=_metrics(0.1, 1.0))
+    writer = SummaryWriter(log_dir=str(old / "tensorboard"))
+    for step, v in ((9, 0.9), (19, 0.4), (29, 0.6)):
+        writer.add_scalar("val/score", v, step)
+    writer.close()
+    writer = SummaryWriter(log_dir=str(rpe_only / "tensorboard"))
+    for step, (t, r) in ((9, (0.5, 0.4)), (19, (0.3, 0.2))):
+        writer.add_scalar("val/rpe_trans", t, step)
+        writer.add_scalar("val/rpe_rot", r, step)
+    writer.close()
+    bare = make_run(tmp_path / "bare", ["seed=4"], metrics=_metrics(0.1, 1.0))
+    (bare / "summary.json").write_text("{not json")  # unreadable: treated as absent
+    runs = {r.name: r for r in report.collect_runs(tmp_path)}
+    assert runs["new"].val_score == pytest.approx(0.42)
+    assert runs["new"].val_score_source == "summary.json"
+    assert runs["old"].val_score == pytest.approx(0.4) and runs["old"].val_score_source == "events"
+    assert runs["rpe_only"].val_score == pytest.approx(val_score(0.3, 0.2), rel=1e-6)
+    assert math.isnan(runs["bare"].val_score) and runs["bare"].val_score_source is None
+    rep = report.write_report(tmp_path)
+    assert rep.summary.iloc[0]["n"] == 4
+    assert "1 missing (no summary.json and no val/score events)" in rep.markdown.read_text()

@@ -1,0 +1,258 @@
+"""``report.md``: the tables and verdicts of a report rendered as Markdown.
+
+Only formatting lives here; the numbers come from :mod:`egofusion.report.tables`.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Iterable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+
+from egofusion.constants import BASELINES, METRIC_KEYS, METRIC_UNITS
+from egofusion.report.grouping import group_label, sort_key
+from egofusion.report.plots import LOSS_NOTE
+from egofusion.report.runs import Run
+from egofusion.report.stats import ALPHA, CONFIDENCE, Comparison, format_p, ranking_status
+from egofusion.report.tables import (
+    METRIC_LABELS,
+    STAT_METRICS,
+    robustness_summary,
+    sequence_table,
+)
+
+__all__ = ["pm", "md_table", "render_report"]
+
+
+def _header(key: str) -> str:
+    """Column header with the unit: ``t_rel (%)``, ``val/score``."""
+    unit = METRIC_UNITS.get(key)
+    name = "val/score" if key == "val_score" else key
+    return f"{name} ({unit})" if unit else name
+
+
+def pm(mean: float, std: float, fmt: str = ".4g") -> str:
+    """``mean ± std``; the mean alone where std is NaN (one seed), ``n/a`` without a mean."""
+    if not math.isfinite(mean):
+        return "n/a"
+    text = format(mean, fmt)
+    return f"{text} ± {format(std, fmt)}" if math.isfinite(std) else text
+
+
+def _interval(low: float, high: float, fmt: str = ".4g") -> str:
+    if not (math.isfinite(low) and math.isfinite(high)):
+        return "n/a"
+    return f"[{format(low, fmt)}, {format(high, fmt)}]"
+
+
+def md_table(header: Sequence[str], rows: Iterable[Sequence[Any]], n_left: int = 1) -> str:
+    """A GitHub Markdown table; the first ``n_left`` columns left-aligned, the rest right."""
+
+    def cell(x: Any) -> str:
+        return str(x).replace("|", "\\|")
+
+    lines = [
+        "| " + " | ".join(cell(h) for h in header) + " |",
+        "|" + "|".join([":---"] * n_left + ["---:"] * (len(header) - n_left)) + "|",
+    ]
+    lines += ["| " + " | ".join(cell(c) for c in row) + " |" for row in rows]
+    return "\n".join(lines) + "\n"
+
+
+def _summary_markdown(summary: pd.DataFrame, keys: Sequence[str]) -> str:
+    left = list(keys or ["group"])
+    header = [
+        *left,
+        "model",
+        "n",
+        *(_header(k) for k in STAT_METRICS),
+        *(f"{b} RPE (m)" for b in BASELINES),
+        "val loss best",
+        "train loss final",
+    ]
+    rows = []
+    for _, r in summary.iterrows():
+        rows.append(
+            [
+                *(r[k] for k in left),
+                r["model"],
+                r["n"],
+                *(pm(r[f"{k}_mean"], r[f"{k}_std"]) for k in STAT_METRICS),
+                *(pm(r[f"{b}_rpe_trans_mean"], r[f"{b}_rpe_trans_std"]) for b in BASELINES),
+                *(pm(r[f"{p}_mean"], r[f"{p}_std"]) for p in ("val_loss_best", "train_loss_final")),
+            ]
+        )
+    return md_table(header, rows, n_left=len(left) + 1)
+
+
+def _interval_markdown(summary: pd.DataFrame, keys: Sequence[str]) -> str:
+    left = list(keys or ["group"])
+    header = [*left, "n", *(_header(k) for k in STAT_METRICS)]
+    rows = [
+        [
+            *(r[k] for k in left),
+            r["n"],
+            *(_interval(r[f"{k}_ci_low"], r[f"{k}_ci_high"]) for k in STAT_METRICS),
+        ]
+        for _, r in summary.iterrows()
+    ]
+    return md_table(header, rows, n_left=len(left))
+
+
+def _significance_markdown(tests: Mapping[str, Sequence[Comparison]]) -> list[str]:
+    lines: list[str] = []
+    for key in STAT_METRICS:
+        lines += [f"- {c.verdict}" for c in tests.get(key, [])]
+    rows = [
+        [
+            METRIC_LABELS[c.metric],
+            c.best,
+            c.other,
+            f"{c.n_best}, {c.n_other}",
+            f"{c.mean_best:.4g}",
+            f"{c.mean_other:.4g}",
+            format_p(c.p),
+            format_p(c.p_adjusted),
+            "yes" if c.significant else "no",
+        ]
+        for key in STAT_METRICS
+        for c in tests.get(key, [])
+    ]
+    if rows:
+        header = ["metric", "best", "against", "n", "mean best", "mean other", "p", "p (Holm)"]
+        lines += ["", md_table([*header, f"p < {ALPHA:g}"], rows, n_left=3)]
+    return lines
+
+
+def _sequence_markdown(table: pd.DataFrame) -> str:
+    rows = [
+        [method, seq, *(pm(r[f"{k}_mean"], r[f"{k}_std"]) for k in METRIC_KEYS)]
+        for (method, seq), r in table.iterrows()
+    ]
+    return md_table(["method", "sequence", *(_header(k) for k in METRIC_KEYS)], rows, n_left=2)
+
+
+def _robustness_markdown(table: pd.DataFrame) -> str:
+    cols = [c[: -len(" mean")] for c in table.columns if c.endswith(" mean")]
+    rows = [
+        [deg, seq, int(r["n"]), *(pm(r[f"{c} mean"], r[f"{c} std"]) for c in cols)]
+        for (deg, seq), r in table.iterrows()
+    ]
+    return md_table(["degradation", "sequence", "n", *cols], rows, n_left=2)
+
+
+def _val_score_sources(runs: Sequence[Run]) -> str:
+    done = [r for r in runs if r.complete]
+    counts: dict[str, int] = {}
+    for r in done:
+        source = r.val_score_source or "missing"
+        counts[source] = counts.get(source, 0) + 1
+    parts = [f"{n} from {s}" for s, n in counts.items() if s != "missing"]
+    if counts.get("missing"):
+        parts.append(f"{counts['missing']} missing (no summary.json and no val/score events)")
+    return "; ".join(parts) if parts else "none"
+
+
+def render_report(
+    root: Path,
+    out: Path,
+    runs: Sequence[Run],
+    keys: Sequence[str],
+    explicit: bool,
+    groups: Mapping[tuple, Sequence[Run]],
+    summary: pd.DataFrame,
+    tests: Mapping[str, Sequence[Comparison]],
+    figures: Mapping[str, Path],
+) -> str:
+    """The whole ``report.md`` (``out`` is the folder it is written to, for relative links)."""
+    n_done = sum(r.complete for r in runs)
+    lines = ["# egofusion report", "", f"Folder: `{root.resolve()}`", ""]
+    if keys:
+        how = "grouped by (--group-by)" if explicit else "varied parameters"
+        values = [
+            f"`{k}` ({', '.join(sorted({str(r.value(k)) for r in runs}, key=sort_key))})"
+            for k in keys
+        ]
+        lines += [f"{how.capitalize()}: " + "; ".join(values), ""]
+    else:
+        lines += ["Varied parameters: none (every run has the same configuration)", ""]
+    level = f"{100 * CONFIDENCE:g} %"
+    lines += [
+        f"**{len(runs)} runs: {n_done} complete, {len(runs) - n_done} incomplete**",
+        "",
+        "A configuration is the set of overrides without the seed; seeds are repetitions. "
+        "Values are mean ± std (sample std) over the complete seeds of a configuration, "
+        f"n = number of seeds; intervals are {level} Student-t intervals of the mean. Test "
+        "metrics are the mean over the test sequences (3-DoF, KITTI devkit semantics; RPE is a "
+        "mean over frame pairs, ATE an RMSE). val/score is the validation score of the "
+        f"checkpoint the test stage used ({_val_score_sources(runs)}). Lower is better "
+        "everywhere.",
+        "",
+        "## Summary",
+        "",
+        _summary_markdown(summary, keys) if not summary.empty else "No complete run yet.\n",
+    ]
+    if not summary.empty:
+        lines += [
+            f"## {level} confidence intervals over seeds",
+            "",
+            _interval_markdown(summary, keys),
+        ]
+    if len(summary) > 1:
+        status = ranking_status(dict(zip(summary["group"], summary["n"], strict=True)))
+        lines += [
+            "## Significance",
+            "",
+            f"Welch's t-test over seeds (two-sided, alpha = {ALPHA:g}) of the best "
+            "configuration (lowest mean) against each other one, per metric. With more than "
+            "two configurations the p-values of one metric are Holm-adjusted over its "
+            'comparisons, and the verdict uses the adjusted value. "not established" means '
+            "the seeds do not show a difference; it does not show that there is none.",
+            "",
+        ]
+        if status:
+            lines += [f"**{status}**", ""]
+        lines += [*_significance_markdown(tests), ""]
+    incomplete = [r for r in runs if not r.complete]
+    if incomplete:
+        rows = [
+            [f"`{r.name}`", r.problem, r.epochs, "yes" if r.has_last_ckpt else "no"]
+            for r in incomplete
+        ]
+        lines += [
+            "## Incomplete runs",
+            "",
+            "Left out of the metric tables; their loss curves are still plotted.",
+            "",
+            md_table(["run", "reason", "epochs completed", "checkpoints/last.ckpt"], rows, 2),
+        ]
+    lines += ["## Per-sequence comparison (Table 4.2), mean ± std over seeds", ""]
+    for values, members in groups.items():
+        done = [r for r in members if r.complete]
+        if done:
+            lines += [
+                f"### {group_label(keys, values)} (n={len(done)})",
+                "",
+                _sequence_markdown(sequence_table(done)),
+            ]
+    robust = [
+        (v, robustness_summary([r for r in rs if r.robustness is not None]))
+        for v, rs in groups.items()
+    ]
+    robust = [(v, t) for v, t in robust if t is not None]
+    if robust:
+        lines += ["## Robustness (Table 4.3), mean ± std over seeds", ""]
+        for values, table in robust:
+            lines += [f"### {group_label(keys, values)}", "", _robustness_markdown(table)]
+    if figures:
+        lines += ["## Figures", ""]
+        for caption, path in figures.items():
+            rel = os.path.relpath(path, out).replace(os.sep, "/")
+            lines += [f"- [{caption}]({rel})", "", f"![{caption}]({rel})", ""]
+            if "Loss curves" in caption:
+                lines += [f"*{LOSS_NOTE}*", ""]
+    return "\n".join(lines).rstrip() + "\n"
