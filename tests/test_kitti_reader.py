@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import shutil
+import warnings
+
 import numpy as np
 import pytest
 
@@ -178,7 +181,8 @@ def test_mixed_image_sizes(seq):
 
 def test_missing_poses_and_require_poses(seq):
     write_kitti_sequence(seq, "11", n_frames=3, with_poses=False)
-    with pytest.raises(KittiFormatError, match=r"11\.txt.*require_poses=False"):
+    # the hint names a route the command line has: predicting with eval.py, without metrics
+    with pytest.raises(KittiFormatError, match=r"11\.txt.*eval\.py .*data\.test_sequences=\[11\]"):
         open_sequence(seq, "11")
     s = open_sequence(seq, "11", require_poses=False)
     assert s.poses is None and len(s) == 3
@@ -195,3 +199,99 @@ def test_sequence_without_velodyne_warns_where_depth_is_needed(seq):
     with pytest.warns(kitti.MissingLidarWarning, match="sequence 03"):
         kept = kitti.sequences_with_depth(seq, ["00", "03"])
     assert kept == ["00"]
+
+
+# ------------------------------------------------------------------------------ suspect input
+
+
+def test_non_increasing_times_name_the_line_and_frame(seq):
+    path = seq / "sequences/00/times.txt"
+    path.write_text("0.0\n0.1\n0.1\n0.3\n")
+    with pytest.raises(KittiFormatError, match=r"times\.txt:3: .*frame 2 is not after"):
+        open_sequence(seq, "00")
+    path.write_text("0.0\n0.2\n0.1\n0.3\n")
+    with pytest.raises(KittiFormatError, match=r"times\.txt:3: .*increasing"):
+        kitti.read_times(path)
+
+
+def test_empty_scan_warns_and_has_no_points(seq):
+    (seq / "sequences/00/velodyne/000001.bin").write_bytes(b"")
+    s = open_sequence(seq, "00")
+    with pytest.warns(kitti.KittiDataWarning, match=r"000001\.bin: empty scan.*frame 000001"):
+        scan = s.scan(1)
+    assert scan.shape == (0, 4) and scan.dtype == np.float32
+    with pytest.warns(kitti.KittiDataWarning, match="000001.bin"):
+        assert not s.depth(1).any()
+
+
+def test_non_finite_points_are_dropped_with_a_count(seq):
+    path = seq / "sequences/00/velodyne/000002.bin"
+    pts = kitti.read_velodyne(path)
+    pts[[3, 50, 51], 0] = np.nan
+    pts[7, 3] = np.inf
+    kitti.write_velodyne(path, pts)
+    with pytest.warns(kitti.KittiDataWarning, match=r"000002\.bin: dropped 4 of 400 points"):
+        back = open_sequence(seq, "00").scan(2)
+    assert back.shape == (396, 4) and np.isfinite(back).all()
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # a clean scan reads without a word
+        assert kitti.read_velodyne(seq / "sequences/00/velodyne/000000.bin").shape == (400, 4)
+
+
+def test_stray_sequence_folders_are_named(seq):
+    for name in ("1", "abc", ".ipynb_checkpoints"):
+        (seq / "sequences" / name).mkdir()
+    with pytest.warns(
+        kitti.KittiDataWarning, match=r"ignoring folder\(s\) 1, abc:.*rename 1 to 01"
+    ):
+        assert kitti.list_sequences(seq) == ["00"]
+
+
+def test_macos_hidden_files_are_skipped(seq):
+    d = seq / "sequences/00"
+    for folder, name in (("image_2", "._000000.png"), ("velodyne", "._000000.bin")):
+        (d / folder / name).write_bytes(b"\x00\x05\x16\x07AppleDouble resource fork")
+    (d / "image_2/.DS_Store").write_bytes(b"\x00\x00\x00\x01Bud1")
+    s = open_sequence(seq, "00")
+    assert len(s) == 4 and s.frame_ids == ["000000", "000001", "000002", "000003"]
+    assert all(not p.name.startswith(".") for p in s.image_paths + s.scan_paths)
+
+
+def test_root_at_the_sequences_folder_hints_at_its_parent(seq):
+    for call in (kitti.list_sequences, lambda r: open_sequence(r, "00")):
+        with pytest.raises(KittiFormatError, match="sequences/ folder itself") as e:
+            call(seq / "sequences")
+        assert f"data.root={seq.resolve()}" in str(e.value)
+
+
+# ------------------------------------------------------------------------------ other sizes, names
+
+
+@pytest.mark.parametrize(
+    "size, with_velodyne",
+    [((1226, 370), True), ((1242, 375), True), ((1242, 375), False)],  # 04-21, raw drives, 03
+)
+def test_kitti_camera_sizes_open(tmp_path, size, with_velodyne):
+    write_kitti_sequence(tmp_path, "03", n_frames=2, size=size, with_velodyne=with_velodyne)
+    s = open_sequence(tmp_path, 3)
+    W, H = size
+    assert s.image_size == size and s.image(1).shape == (H, W, 3)
+    if with_velodyne:
+        assert s.depth(0).shape == (H, W)
+
+
+def test_sequence_ids_beyond_21(seq):
+    write_kitti_sequence(seq, "22", n_frames=2)
+    write_kitti_sequence(seq, "100", n_frames=3)
+    assert kitti.list_sequences(seq) == ["00", "22", "100"]  # numeric order
+    assert len(open_sequence(seq, 100)) == 3 and open_sequence(seq, "100").seq_id == "100"
+    assert open_sequence(seq, 22).seq_id == "22"
+    assert kitti.sequence_dir(seq, 5).name == "05" and kitti.sequence_dir(seq, "5").name == "05"
+    assert kitti.pose_path(seq, "100").name == "100.txt"
+    assert kitti.sequence_dir(seq, "007").name == "007"  # 3+ digits are kept as they are
+
+
+def test_missing_image_2_names_the_sequence_folder(seq):
+    shutil.rmtree(seq / "sequences/00/image_2")
+    with pytest.raises(KittiFormatError, match=r"00/image_2: folder not found: sequence 00"):
+        open_sequence(seq, "00")

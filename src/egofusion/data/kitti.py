@@ -10,9 +10,14 @@ sequences through this module only, so its checks are the data's contract::
     <root>/poses/NN.txt                      T_w_cam0, 12 numbers per line (3x4 row-major)
 
 Bad input raises :class:`KittiFormatError` naming the file, the line where it applies and what
-was expected, never a bare numpy traceback. Sequence 03 of KITTI ships without ``velodyne/``;
-it opens with ``has_velodyne=False`` and :func:`sequences_with_depth` skips it with a warning,
-as the dissertation excluded it (§3.2, ch. 4).
+was expected, never a bare numpy traceback. Input that can still be used warns with a
+:class:`KittiDataWarning` naming the file: an empty (0-byte) scan is a frame without LiDAR
+points, non-finite points are dropped, folders under ``sequences/`` that are not sequence ids
+(two or more digits) are ignored. Hidden files (macOS ``._*`` and ``.DS_Store``) are skipped.
+Sequence 03 of KITTI ships without ``velodyne/``; it opens with ``has_velodyne=False`` and
+:func:`sequences_with_depth` skips it with a warning, as the dissertation excluded it
+(§3.2, ch. 4). Any image size opens (KITTI's 1241x376, 1226x370 and 1242x375 alike), one size
+per sequence.
 
 Numpy and OpenCV only: no torch, Lightning or Hydra (docs/CONTRACTS.md).
 """
@@ -38,6 +43,7 @@ __all__ = [
     "KittiFormatError",
     "NoVelodyneError",
     "MissingLidarWarning",
+    "KittiDataWarning",
     "Calibration",
     "read_calib",
     "read_poses",
@@ -65,7 +71,8 @@ CALIB_KEYS = ("P0", "P1", "P2", "P3", "Tr")
 # Aliases found in other KITTI archives (raw data, tracking): accepted when "Tr" is absent.
 _TR_ALIASES = ("Tr_velo_to_cam", "Tr_velo_cam")
 _PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
-_SEQ_RE = re.compile(r"^\d{2}$")
+# Sequence folders: two or more digits (KITTI's 00-21, and a user's own recordings: 22, 100).
+_SEQ_RE = re.compile(r"^\d{2,}$")
 
 DOWNLOAD_HINT = (
     "Download KITTI odometry from https://www.cvlibs.net/datasets/kitti/eval_odometry.php "
@@ -89,6 +96,10 @@ class NoVelodyneError(KittiFormatError):
 
 class MissingLidarWarning(UserWarning):
     """A sequence without ``velodyne/`` was skipped where depth is needed."""
+
+
+class KittiDataWarning(UserWarning):
+    """Usable but suspect input (an empty scan, NaN points, a stray folder); names the file."""
 
 
 # --------------------------------------------------------------------------- calibration
@@ -241,16 +252,34 @@ def read_poses(path: PathLike) -> np.ndarray:
 
 
 def read_times(path: PathLike) -> np.ndarray:
-    """Read ``times.txt`` (one timestamp in seconds per line); returns ``(N,)`` float64."""
+    """Read ``times.txt`` (one timestamp in seconds per line); returns ``(N,)`` float64.
+
+    Raises :class:`KittiFormatError` naming the line (and the frame, line - 1) where a
+    timestamp is not after the one before it.
+    """
     path = Path(path)
-    return _numeric_lines(path, 1, "a timestamp in seconds")[:, 0].copy()
+    times = _numeric_lines(path, 1, "a timestamp in seconds")[:, 0].copy()
+    bad = np.flatnonzero(np.diff(times) <= 0)
+    if bad.size:
+        i = int(bad[0]) + 1  # frame i, line i + 1
+        raise KittiFormatError(
+            f"{path}:{i + 1}: timestamp {times[i]:.9g} s of frame {i} is not after the previous "
+            f"line's {times[i - 1]:.9g} s; expected increasing times, one line per frame "
+            f"({bad.size} such line(s) in the file)"
+        )
+    return times
 
 
 # --------------------------------------------------------------------------- scans, images
 
 
 def read_velodyne(path: PathLike) -> np.ndarray:
-    """Read a velodyne ``.bin``: ``(M, 4)`` float32 x, y, z, reflectance in the velodyne frame."""
+    """Read a velodyne ``.bin``: ``(M, 4)`` float32 x, y, z, reflectance in the velodyne frame.
+
+    A 0-byte file is a frame without points: ``(0, 4)`` and a :class:`KittiDataWarning` (its
+    depth map is empty). Points with a NaN or infinite value are dropped with a warning that
+    says how many.
+    """
     path = Path(path)
     try:
         size = path.stat().st_size
@@ -263,7 +292,26 @@ def read_velodyne(path: PathLike) -> np.ndarray:
             f"{path}: size {size} bytes is not a multiple of 16; expected float32 records of "
             "(x, y, z, reflectance) = 16 bytes each (truncated or not a KITTI scan?)"
         )
-    return np.fromfile(path, dtype="<f4").reshape(-1, 4)
+    if size == 0:
+        warnings.warn(
+            f"{path}: empty scan (0 bytes) for frame {path.stem}; the frame has no LiDAR points "
+            "(its depth map is all zeros)",
+            KittiDataWarning,
+            stacklevel=2,
+        )
+        return np.empty((0, 4), dtype=np.float32)
+    points = np.fromfile(path, dtype="<f4").reshape(-1, 4)
+    finite = np.isfinite(points).all(axis=1)
+    if not finite.all():
+        n_bad = int((~finite).sum())
+        warnings.warn(
+            f"{path}: dropped {n_bad} of {len(points)} points with NaN or infinite values "
+            f"(frame {path.stem})",
+            KittiDataWarning,
+            stacklevel=2,
+        )
+        points = points[finite]
+    return points
 
 
 def read_png_size(path: PathLike) -> tuple[int, int]:
@@ -374,14 +422,33 @@ def write_image(path: PathLike, rgb: np.ndarray) -> Path:
 
 
 def _seq_id(seq_id: str | int) -> str:
-    s = f"{int(seq_id):02d}" if isinstance(seq_id, int) or str(seq_id).isdigit() else str(seq_id)
-    return s
+    """Folder name of a sequence: ``5`` and ``"5"`` become ``"05"``; ``"100"``, ``"007"`` stay."""
+    if isinstance(seq_id, int | np.integer):
+        return f"{int(seq_id):02d}"
+    s = str(seq_id)
+    return s.zfill(2) if s.isdigit() and len(s) == 1 else s
+
+
+def _looks_like_sequences(folder: Path) -> bool:
+    """Whether ``folder`` is itself a ``sequences/`` folder (NN/ subfolders with KITTI files)."""
+    if folder.name == "sequences":
+        return True
+    try:
+        subs = [p for p in folder.iterdir() if p.is_dir() and p.name.isdigit()]
+    except OSError:
+        return False
+    return any((p / "image_2").is_dir() or (p / "calib.txt").is_file() for p in subs)
 
 
 def _sequences_root(root: PathLike) -> Path:
     root = Path(root)
     seq_root = root / "sequences"
     if not seq_root.is_dir():
+        if root.is_dir() and _looks_like_sequences(root):
+            raise KittiFormatError(
+                f"{seq_root}: folder not found: data.root={root} looks like the sequences/ "
+                f"folder itself; set data.root to its parent, data.root={root.resolve().parent}"
+            )
         raise KittiFormatError(
             f"{seq_root}: folder not found; expected the KITTI odometry layout {_LAYOUT} "
             f"under data.root={root}. {DOWNLOAD_HINT}"
@@ -400,9 +467,25 @@ def pose_path(root: PathLike, seq_id: str | int) -> Path:
 
 
 def list_sequences(root: PathLike) -> list[str]:
-    """Two-digit sequence ids under ``<root>/sequences``, sorted."""
+    """Sequence ids (folders of two or more digits) under ``<root>/sequences``, in numeric order.
+
+    Other folders (``1``, ``abc``) are ignored with one :class:`KittiDataWarning` naming them;
+    hidden ones (``.ipynb_checkpoints``) silently.
+    """
     seq_root = _sequences_root(root)
-    return sorted(p.name for p in seq_root.iterdir() if p.is_dir() and _SEQ_RE.match(p.name))
+    folders = [p.name for p in seq_root.iterdir() if p.is_dir() and not p.name.startswith(".")]
+    ids = sorted((n for n in folders if _SEQ_RE.match(n)), key=lambda n: (int(n), n))
+    stray = sorted(n for n in folders if not _SEQ_RE.match(n))
+    if stray:
+        short = [n for n in stray if n.isdigit()]
+        hint = f" (rename {short[0]} to {short[0].zfill(2)} to use it)" if short else ""
+        warnings.warn(
+            f"{seq_root}: ignoring folder(s) {', '.join(stray)}: a sequence folder is named with "
+            f"two or more digits (00, 09, 22, 100){hint}",
+            KittiDataWarning,
+            stacklevel=2,
+        )
+    return ids
 
 
 def sequences_with_depth(root: PathLike, seq_ids: Iterable[str | int] | None = None) -> list[str]:
@@ -490,7 +573,12 @@ class KittiSequence:
 
 
 def _frames(folder: Path, suffix: str) -> list[Path]:
-    return sorted(p for p in folder.iterdir() if p.suffix == suffix and p.is_file())
+    # Hidden files are skipped: macOS writes ._000000.png next to each file on some drives.
+    return sorted(
+        p
+        for p in folder.iterdir()
+        if p.suffix == suffix and not p.name.startswith(".") and p.is_file()
+    )
 
 
 def open_sequence(root: PathLike, seq_id: str | int, require_poses: bool = True) -> KittiSequence:
@@ -506,7 +594,9 @@ def open_sequence(root: PathLike, seq_id: str | int, require_poses: bool = True)
     sid = _seq_id(seq_id)
     sdir = seq_root / sid
     if not sdir.is_dir():
-        found = ", ".join(list_sequences(root)) or "none"
+        with warnings.catch_warnings():  # the listing's own warning is beside the point here
+            warnings.simplefilter("ignore", KittiDataWarning)
+            found = ", ".join(list_sequences(root)) or "none"
         raise KittiFormatError(
             f"{sdir}: sequence folder not found under data.root={root}; sequences found: {found}"
         )
@@ -516,8 +606,8 @@ def open_sequence(root: PathLike, seq_id: str | int, require_poses: bool = True)
     img_dir = sdir / "image_2"
     if not img_dir.is_dir():
         raise KittiFormatError(
-            f"{img_dir}: folder not found; expected the left colour images image_2/NNNNNN.png "
-            f"(KITTI data_odometry_color)"
+            f"{img_dir}: folder not found: sequence {sid} ({sdir}) has no left colour images; "
+            "expected image_2/NNNNNN.png (KITTI data_odometry_color)"
         )
     image_paths = _frames(img_dir, ".png")
     if not image_paths:
@@ -542,8 +632,10 @@ def open_sequence(root: PathLike, seq_id: str | int, require_poses: bool = True)
         poses = read_poses(ppath)
     elif require_poses:
         raise KittiFormatError(
-            f"{ppath}: ground-truth poses not found; expected 12 numbers per line "
-            "(KITTI data_odometry_poses has 00-10 only; pass require_poses=False for others)"
+            f"{ppath}: ground-truth poses of sequence {sid} not found; expected 12 numbers per "
+            "line (KITTI data_odometry_poses has 00-10 only). Training and validation need "
+            "poses; a sequence without them (KITTI 11-21, your own recording) can only be "
+            f"predicted, without metrics: python eval.py ckpt_path=... data.test_sequences=[{sid}]"
         )
 
     counts = {f"images ({img_dir})": len(image_paths), f"times ({sdir / 'times.txt'})": len(times)}
