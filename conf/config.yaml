@@ -7,6 +7,8 @@ defaults:
   - data: synthetic
   - encoder: resnet18
   - fusion: intermediate
+  - loss: pose
+  - callbacks: default
   - optimizer: adamw
   - scheduler: plateau
   - trainer: cpu
@@ -16,21 +18,24 @@ defaults:
 
 task_name: train
 seed: 42
-# The metric main() returns, for Hydra sweepers (Optuna minimises it by default).
-optimized_metric: val/loss
+# The comparison metric: val/score = val/rpe_trans [m] + 1 m/deg * val/rpe_rot [deg], the mean
+# per-frame relative pose error of the final pose output on the validation split
+# (egofusion/constants.py). No loss weight, auxiliary weight or fusion stage moves it, so runs
+# and trials compare on it: the best checkpoint, evaluation.test_ckpt=best and Optuna follow it.
+monitor: val/score
+# The metric main() returns, for Hydra sweepers (Optuna minimises it by default); also written
+# to <run>/summary.json. val/<key> takes the best epoch; test/<seq|mean>/<metric> the test stage.
+optimized_metric: ${monitor}
 # Continue from a checkpoint (`ckpt_path=<run>/checkpoints/last.ckpt`), or `resume=true` to
 # pick the newest outputs/**/checkpoints/last.ckpt automatically.
 ckpt_path: null
 resume: false
+# last.ckpt (full state for resume): auto = kept in single runs, dropped in multiruns/sweeps.
+save_last: auto
+# Threads per job for torch and OpenCV: auto = cores / jobs running at once (the launcher's
+# n_jobs), unless OMP_NUM_THREADS is set; or an integer.
+threads: auto
 
-# Eq. 3.1: w_tr * mean ||p_xz - t_xz||^2 + w_rt * mean |wrap(p_yaw - t_yaw)|.
-# Per-frame yaw steps are ~0.01 rad while translation steps are ~1 m, so with w_rt = 1 the
-# rotation term would be drowned out; w_rt = 10 puts both terms at a similar gradient scale
-# (the dissertation gives rotation the larger weight, public DeepVO code uses 100 on MSE).
-loss:
-  _target_: egofusion.models.loss.PoseLoss
-  w_tr: 1.0
-  w_rt: 10.0
 # Weight of each late-fusion branch's own loss, added as an auxiliary term (0 = off).
 aux_loss_weight: 0.1
 
@@ -47,7 +52,7 @@ degrade_seed: 0
 evaluation:
   # Baselines computed next to the model on the test sequences (metrics.json, comparison.md).
   baselines: [mean_motion, kiss_icp]
-  # Which checkpoint the test stage uses after training: best (by val/loss) or last.
+  # Which checkpoint the test stage uses after training: best (by val/score) or last.
   test_ckpt: best
 
 hydra:

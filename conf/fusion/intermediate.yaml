@@ -1,3 +1,7 @@
+defaults:
+  - /head@head: per_dof
+  - _self_
+
 # The dissertation's intermediate fusion: one encoder per branch (RGB | flow+depth), features
 # concatenated, then one MLP head per DoF.
 _target_: egofusion.models.fusion.IntermediateFusion
@@ -8,8 +12,3 @@ encoder: ${encoder}
 # Per-branch encoder overrides, e.g.
 # '+fusion.branch_encoders.flow_depth={_target_: egofusion.models.encoders.build_encoder, _partial_: true, name: small_cnn}'
 branch_encoders: {}
-head:
-  _target_: egofusion.models.heads.PerDofHeads
-  _partial_: true
-  hidden: [2048, 512]
-  dropout: 0.3

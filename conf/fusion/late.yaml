@@ -1,3 +1,7 @@
+defaults:
+  - /head@head: per_dof
+  - _self_
+
 # Late fusion: one full encoder + heads estimator per branch; their poses are combined by a
 # learned, input-dependent weighting (each branch predicts a confidence), or `combine: mean`.
 # Each branch's own loss is added with weight `aux_loss_weight` (top-level key).
@@ -7,8 +11,3 @@ grouping: paper
 encoder: ${encoder}
 branch_encoders: {}
 combine: learned
-head:
-  _target_: egofusion.models.heads.PerDofHeads
-  _partial_: true
-  hidden: [2048, 512]
-  dropout: 0.3

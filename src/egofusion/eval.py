@@ -1,97 +1,143 @@
 """`python eval.py ckpt_path=...`: evaluate a saved checkpoint on any dataset in the KITTI layout.
 
-The network (fusion topology, encoders, heads, modalities) comes from the configuration stored
-in the checkpoint; the data comes from this command's config, so
-``python eval.py ckpt_path=<run>/checkpoints/best.ckpt data=kitti data.root=/data/kitti
-data.test_sequences=[09,10]`` evaluates a synthetic-trained model on real KITTI (any split: set
-``data.test_sequences``). The run folder gets the same outputs as a training run's test stage.
+The network (fusion topology, encoders, heads) and the inputs it was trained on (modalities,
+window, normalisation statistics, preprocessing: flow method and preset, image scale, crop)
+come from the checkpoint; the test data comes from this command's config. No training sequence
+is opened, so ``python eval.py ckpt_path=<run>/checkpoints/best.ckpt data=kitti
+data.root=/data/kitti data.test_sequences=[11,12]`` predicts KITTI's test sequences, which have
+no poses: it writes ``predictions/NN.txt`` and ``submission/NN.txt`` and skips the metrics.
+
+Preprocessing overrides: a value the checkpoint records wins, unless the same key is given on
+the command line, which then wins with a warning naming both values (the model sees inputs
+unlike its training inputs, so its numbers may not be comparable).
 
 ``degrade=[brightness_contrast,noise,blur,depth_noise]`` adds the robustness study (the
-Table 4.3 analogue): every degradation is applied to the raw test images or scans, optical flow
-and depth are recomputed from the degraded data, and ``robustness.md``/``.csv`` plus trajectory
-overlays (Fig. 4.9) are written next to the clean results.
+Table 4.3 analogue) next to the clean results.
 """
 
 from __future__ import annotations
 
 import logging
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 import hydra
 from omegaconf import DictConfig, OmegaConf, open_dict
 
-from egofusion.train import (
-    CONFIG_DIR,
-    build_datamodule,
-    build_module,
-    evaluate_and_write,
-    model_name,
-    quiet_lightning,
-)
+from egofusion import pipeline
+from egofusion.config_path import CONFIG_DIR
 
 log = logging.getLogger("egofusion.eval")
 
+__all__ = ["evaluate", "main", "merge_model_config"]
 
-def load_checkpoint(path: str | Path) -> dict[str, Any]:
-    import torch
-
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(
-            f"ckpt_path={path} does not exist (expected <run>/checkpoints/best.ckpt)"
-        )
-    ckpt = torch.load(path, map_location="cpu", weights_only=False)
-    if "egofusion_config" not in ckpt:
-        raise ValueError(f"{path} is not an egofusion checkpoint (no stored config)")
-    return ckpt
+# data.<key> the network's input definition comes from; always the checkpoint's.
+MODEL_INPUT_KEYS = ("modalities", "window", "pair_rgb")
 
 
-def merge_model_config(cfg: DictConfig, saved: dict[str, Any]) -> DictConfig:
+def merge_model_config(cfg: DictConfig, saved: Mapping[str, Any]) -> DictConfig:
     """This command's config with the network, loss and input modalities of the checkpoint."""
-    saved_cfg = OmegaConf.create(saved)
+    saved_cfg = OmegaConf.create(dict(saved))
     with open_dict(cfg):
         for key in ("fusion", "encoder", "loss"):
             cfg[key] = saved_cfg[key]
         cfg.encoder.pretrained = False  # the weights come from the checkpoint
-        for key in ("modalities", "window", "pair_rgb"):
-            cfg.data[key] = saved_cfg.data[key]
+        for key in MODEL_INPUT_KEYS:
+            if key in saved_cfg.data:
+                cfg.data[key] = saved_cfg.data[key]
     return cfg
 
 
-def evaluate(cfg: DictConfig) -> dict[str, Any]:
-    import lightning.pytorch as pl
+def _command_line_keys() -> set[str]:
     from hydra.core.hydra_config import HydraConfig
 
-    from egofusion.evaluation import robustness
+    keys = set()
+    for item in HydraConfig.get().overrides.task:
+        key = item.split("=", 1)[0].lstrip("+~")
+        keys.add(key)
+    return keys
+
+
+def input_overrides(cfg: DictConfig, inputs: Mapping[str, Any]) -> dict[str, Any]:
+    """Data-module arguments that rebuild the checkpoint's inputs (see the module docstring)."""
+    given = _command_line_keys()
+    out: dict[str, Any] = {}
+    prep = dict(inputs.get("prep") or {})
+    for key, value in inputs.items():
+        if key == "prep":
+            continue
+        out[key] = value
+    # Preprocessing fields the data module takes as arguments of the same name.
+    for key in ("flow_method", "flow_preset", "raft_weights", "image_scale", "target_size"):
+        if key in prep:
+            out.setdefault(key, prep[key])
+    accepted = _datamodule_arguments(cfg)
+    for key in list(out):
+        if key not in accepted:
+            out.pop(key)
+            continue
+        dotted = f"data.{key}"
+        if dotted in given and key in cfg.data and cfg.data[key] != out[key]:
+            log.warning(
+                "%s=%s on the command line overrides the checkpoint's %s=%s",
+                dotted,
+                cfg.data[key],
+                key,
+                out[key],
+            )
+            out.pop(key)
+    return out
+
+
+def _datamodule_arguments(cfg: DictConfig) -> set[str]:
+    import inspect
+
+    from hydra.utils import get_class
+
+    return set(inspect.signature(get_class(cfg.data._target_).__init__).parameters) - {"self"}
+
+
+def evaluate(cfg: DictConfig) -> dict[str, Any]:
+    from hydra.core.hydra_config import HydraConfig
+
+    from egofusion.training.checkpoint import checkpoint_config, checkpoint_inputs, load_checkpoint
 
     if not cfg.get("ckpt_path"):
         raise ValueError("eval.py needs ckpt_path=<run>/checkpoints/best.ckpt")
     run_dir = Path(HydraConfig.get().runtime.output_dir)
-    quiet_lightning()
     ckpt = load_checkpoint(cfg.ckpt_path)
-    cfg = merge_model_config(cfg, ckpt["egofusion_config"])
-    pl.seed_everything(int(cfg.seed), workers=True)
+    cfg = merge_model_config(cfg, checkpoint_config(ckpt))
+    pipeline.validate_config(cfg)
+    pipeline.configure_runtime(cfg)
     OmegaConf.save(cfg, run_dir / "config_resolved.yaml", resolve=True)
 
-    module = build_module(cfg)
+    module = pipeline.build_module(cfg)
     module.load_state_dict(ckpt["state_dict"])
-    datamodule = build_datamodule(cfg)
-    logger = hydra.utils.instantiate(cfg.logger) if cfg.get("logger") else False
-    trainer = pl.Trainer(
-        accelerator=cfg.trainer.accelerator,
-        devices=1,
-        precision=cfg.trainer.precision,
-        logger=logger,
-        enable_checkpointing=False,
-        default_root_dir=str(run_dir),
-    )
-    metrics = evaluate_and_write(cfg, trainer, module, datamodule, run_dir, ckpt_path=None)
-    degradations = list(cfg.get("degrade") or [])
-    if degradations:
-        robustness.run(
-            cfg, trainer, module, datamodule, run_dir, degradations, metrics, model=model_name(cfg)
+    inputs = checkpoint_inputs(ckpt)
+    if not inputs:
+        log.warning(
+            "%s carries no input metadata (an older checkpoint): the normalisation statistics "
+            "are recomputed from data.train_sequences",
+            cfg.ckpt_path,
         )
+    datamodule = pipeline.build_datamodule(cfg, **input_overrides(cfg, inputs))
+    trainer = pipeline.build_trainer(
+        cfg, run_dir, callbacks=[], logger=pipeline.build_logger(cfg), devices=1, num_nodes=1,
+        strategy="auto", enable_checkpointing=False,
+    )
+    metrics = pipeline.test_and_evaluate(
+        trainer,
+        module,
+        datamodule,
+        run_dir,
+        baselines=list(cfg.evaluation.get("baselines", [])),
+        cache_dir=Path(cfg.data.cache_dir),
+    )
+    if cfg.get("degrade") and metrics:
+        pipeline.robustness(cfg, trainer, module, datamodule, run_dir, metrics)
+    if metrics:
+        pipeline.print_summary(metrics, run_dir)
     return metrics
 
 

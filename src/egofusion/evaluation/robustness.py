@@ -5,20 +5,25 @@ recomputed from the degraded data (a separate cache keyed by the degradation), t
 model is evaluated, and the results land in ``<run>/robustness/<key>/`` plus one table
 ``<run>/robustness.md`` / ``.csv`` (each metric per degradation and sequence, with deltas to
 the clean run) and trajectory overlays ``<run>/plots/robustness_<seq>.png``.
+
+The data module of each degraded pass comes from ``make_datamodule(degradation)``, a factory
+the caller supplies (the pipeline builds it from the config), so this stage needs no config.
 """
 
 from __future__ import annotations
 
 import logging
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-import hydra
+import lightning.pytorch as pl
 
-from egofusion.evaluation.degrade import parse_degradations
+from egofusion.data.datamodule import EgoMotionDataModule
+from egofusion.evaluation.degrade import Degradation
 from egofusion.evaluation.runner import write_evaluation
 from egofusion.geometry import integrate_targets
+from egofusion.training.module import EgomotionModule
 
 log = logging.getLogger(__name__)
 
@@ -26,38 +31,37 @@ __all__ = ["run"]
 
 
 def run(
-    cfg: Any,
-    trainer: Any,
-    module: Any,
-    datamodule: Any,
+    trainer: pl.Trainer,
+    module: EgomotionModule,
+    make_datamodule: Callable[[Degradation], EgoMotionDataModule],
+    reference: EgoMotionDataModule,
     run_dir: Path,
-    names: Sequence[str],
+    degradations: Sequence[Degradation],
     clean_metrics: Mapping[str, Any],
     model: str = "fusion",
 ) -> dict[str, dict[str, dict[str, float]]]:
-    """Evaluate ``module`` under every degradation in ``names``; returns ``{key: {seq: metrics}}``.
+    """Evaluate ``module`` under every degradation; returns ``{key: {seq: metrics}}``.
 
     Args:
-        cfg: the composed config (``cfg.data`` builds the degraded data modules;
-            ``degrade_strength`` and ``degrade_seed`` set the strengths and the noise seed).
+        make_datamodule: builds the test data module with a degradation applied to the raw data.
+        reference: the clean run's data module (test sequences and their ground truth).
         clean_metrics: the clean run's metrics.json content (the ``clean`` rows).
         model: the method key of the model in ``clean_metrics``.
     """
     from egofusion.evaluation import plots, tables
 
-    strengths = dict(cfg.get("degrade_strength") or {})
-    degradations = parse_degradations(list(names), strengths, seed=int(cfg.get("degrade_seed", 0)))
-    gt = {s: datamodule.test_poses(s) for s in datamodule.test_sequences}
+    gt = {s: reference.test_poses(s) for s in reference.test_sequences}
+    gt = {s: g for s, g in gt.items() if g is not None}
+    if not gt or model not in clean_metrics:
+        log.warning("Robustness study skipped: the test sequences have no ground truth")
+        return {}
     results: dict[str, dict[str, dict[str, float]]] = {"clean": dict(clean_metrics[model])}
     overlays: dict[str, dict[str, Any]] = {s: {} for s in gt}
     for s in gt:
         overlays[s]["clean"] = _read_clean_trajectory(run_dir, s)
     for deg in degradations:
         log.info("Robustness: %s (flow and depth recomputed from the degraded data)", deg.key)
-        degraded = hydra.utils.instantiate(cfg.data, _convert_="all")
-        # Set after construction: Hydra would turn the dataclass into a plain dict.
-        degraded.test_degradation = deg
-        trainer.test(module, datamodule=degraded, verbose=False)
+        trainer.test(module, datamodule=make_datamodule(deg), verbose=False)
         predictions = module.test_predictions()
         metrics = write_evaluation(
             run_dir,
@@ -67,9 +71,10 @@ def run(
             model_name=model,
             prefix=f"robustness/{deg.key}",
         )
-        results[deg.key] = metrics[model]
+        results[deg.key] = metrics.get(model, {})
         for s, rel in predictions.items():
-            overlays[s][deg.key] = integrate_targets(rel)
+            if s in overlays:
+                overlays[s][deg.key] = integrate_targets(rel)
     tables.write_robustness_table(results, run_dir, stem="robustness")
     plot_dir = run_dir / "plots"
     plot_dir.mkdir(parents=True, exist_ok=True)

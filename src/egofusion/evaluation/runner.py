@@ -4,6 +4,7 @@ Used by ``train.py`` after fitting and by ``eval.py`` on a saved checkpoint. Eve
 writes lands in the run folder:
 
 - ``predictions/NN.txt``: the integrated SE(2) trajectory in KITTI format (planar poses in SE(3));
+  for sequences without ground truth also ``predictions/<baseline>/NN.txt``;
 - ``metrics.json``: ``{method: {"NN": {t_rel, r_rel, ate, rpe_trans, rpe_rot}, "mean": {...}}}``
   in 3-DoF form;
 - ``plots/``: trajectories (Fig. 4.4), RPE over time (Fig. 4.5), box plots (Fig. 4.6);
@@ -91,26 +92,54 @@ def write_evaluation(
 
     run_dir = Path(run_dir)
     trajectories: dict[str, dict[str, np.ndarray]] = {model_name: {}}
+    scored_gt: dict[str, np.ndarray] = {}
     for seq, rel in relative_predictions.items():
         traj = integrate_targets(rel)
-        if len(traj) != len(gt[seq]):
-            raise ValueError(
-                f"sequence {seq}: {len(rel)} predictions integrate to {len(traj)} poses, "
-                f"but the ground truth has {len(gt[seq])}"
-            )
         trajectories[model_name][seq] = traj
         write_poses(run_dir / prefix / "predictions" / f"{seq}.txt", traj)
+        truth = gt.get(seq)
+        if truth is None:
+            log.info("Sequence %s has no ground truth: predictions written, no metrics", seq)
+            continue
+        if len(traj) > len(truth):
+            raise ValueError(
+                f"sequence {seq}: {len(rel)} predictions integrate to {len(traj)} poses, "
+                f"but the ground truth has only {len(truth)}"
+            )
+        if len(traj) < len(truth):
+            # Truncated test batches (trainer.fast_dev_run, trainer.limit_test_batches).
+            log.warning(
+                "Sequence %s: evaluated on the first %d of %d frames (truncated test batches)",
+                seq,
+                len(traj),
+                len(truth),
+            )
+            truth = truth[: len(traj)]
+        scored_gt[seq] = truth
     for name, per_seq in baselines.items():
-        trajectories[name] = {s: t for s, t in per_seq.items() if s in relative_predictions}
+        for s, t in per_seq.items():
+            if s in relative_predictions and s not in scored_gt:
+                # No ground truth (KITTI 11-21): the baseline is a prediction too.
+                write_poses(run_dir / prefix / "predictions" / name / f"{s}.txt", t)
+        trajectories[name] = {
+            s: t[: len(scored_gt[s])] for s, t in per_seq.items() if s in scored_gt
+        }
+    scored = {m: {s: t for s, t in per.items() if s in scored_gt} for m, per in trajectories.items()}
 
-    metrics = evaluate_methods(gt, trajectories)
-    write_json_atomic(metrics, run_dir / prefix / "metrics.json")
-    tables.write_comparison_table(metrics, run_dir / prefix, stem="comparison")
+    metrics = evaluate_methods(scored_gt, scored) if scored_gt else {}
+    if metrics:
+        write_json_atomic(metrics, run_dir / prefix / "metrics.json")
+        tables.write_comparison_table(metrics, run_dir / prefix, stem="comparison")
+    else:
+        log.info("No test sequence has ground truth: metrics, tables and plots skipped")
+        return metrics
 
     plot_dir = run_dir / prefix / "plots"
     plot_dir.mkdir(parents=True, exist_ok=True)
     figures = {}
-    for seq in relative_predictions:
+    gt = scored_gt
+    trajectories = scored
+    for seq in scored_gt:
         preds = {m: t[seq] for m, t in trajectories.items() if seq in t}
         figures[f"trajectory_{seq}"] = plots.plot_trajectories(
             gt[seq], preds, plot_dir / f"trajectory_{seq}.png", title=f"Sequence {seq}"

@@ -54,6 +54,8 @@ class DeepVO(nn.Module):
     """
 
     modalities: tuple[str, ...] = ("rgb",)
+    # The key of this network in metrics.json (egofusion.pipeline.method_name).
+    method_name = "deepvo"
     requires: tuple[str, ...] = ("rgb", "rgb_next")
 
     def __init__(
@@ -64,16 +66,8 @@ class DeepVO(nn.Module):
         dropout: float = 0.5,
         conv_dropout: float = 0.2,
         width: float = 1.0,
-        pair_rgb: bool = True,
-        input_modalities: tuple[str, ...] | list[str] = ("rgb",),
     ) -> None:
         super().__init__()
-        if list(input_modalities) != ["rgb"]:
-            raise ValueError(
-                f"DeepVO reads RGB frame pairs only; got modalities {input_modalities}"
-            )
-        if not pair_rgb:
-            raise ValueError("DeepVO needs consecutive frame pairs: pair_rgb must be true")
         self.pair_rgb = True
         if window < 1 or lstm_layers < 1 or lstm_hidden < 1 or width <= 0:
             raise ValueError("window, lstm_layers, lstm_hidden must be >= 1 and width > 0")

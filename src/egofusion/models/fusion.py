@@ -43,8 +43,16 @@ __all__ = [
     "LateFusion",
 ]
 
-MODALITIES: tuple[str, ...] = ("rgb", "flow", "depth")
-MODALITY_CHANNELS: dict[str, int] = {"rgb": 3, "flow": 2, "depth": 1}
+from egofusion.constants import MODALITIES  # noqa: E402
+# "rgb_next" is frame t+1's image: an RGB-only model sees frames t and t+1 stacked (6
+# channels), so that it has a motion signal at all (the data module serves it as pair_rgb).
+RGB_NEXT = "rgb_next"
+MODALITY_CHANNELS: dict[str, int] = {"rgb": 3, "flow": 2, "depth": 1, RGB_NEXT: 3}
+
+
+def input_members(present: tuple[str, ...]) -> tuple[str, ...]:
+    """The batch keys a branch reads: RGB alone becomes the frame pair (rgb, rgb_next)."""
+    return ("rgb", RGB_NEXT) if tuple(present) == ("rgb",) else tuple(present)
 GROUPINGS: dict[str, tuple[tuple[str, ...], ...]] = {
     "paper": (("rgb",), ("flow", "depth")),
     "per_modality": (("rgb",), ("flow",), ("depth",)),
@@ -96,6 +104,8 @@ def group_branches(
     if grouping not in GROUPINGS:
         raise ValueError(f"unknown grouping {grouping!r}; choose from {list(GROUPINGS)}")
     present = normalize_modalities(modalities)
+    if present == ("rgb",):
+        return {"rgb_pair": input_members(present)}
     branches: dict[str, tuple[str, ...]] = {}
     for group in GROUPINGS[grouping]:
         members = tuple(m for m in group if m in present)
@@ -180,6 +190,7 @@ class _FusionBase(nn.Module):
             m for m in MODALITIES if any(m in g for g in branch_modalities.values())
         )
         self.branches = {name: _channels(g) for name, g in self.branch_modalities.items()}
+        self.pair_rgb = any(RGB_NEXT in g for g in self.branch_modalities.values())
 
 
 class IntermediateFusion(_FusionBase):
@@ -231,15 +242,16 @@ class EarlyFusion(_FusionBase):
     def __init__(
         self, modalities: Sequence[str], encoder: EncoderFactory, head: HeadFactory
     ) -> None:
-        mods = normalize_modalities(modalities)
+        mods = input_members(normalize_modalities(modalities))
         super().__init__({"_".join(mods): mods})
+        self.inputs = mods
         self.encoder = encoder(in_channels=_channels(mods))
         self.in_features = self.encoder.out_features
         self.head = head(in_features=self.in_features)
 
     def forward(self, batch: Mapping[str, Tensor]) -> PoseOutput:
         owner = type(self).__name__
-        x = gather_modalities(batch, self.modalities, owner)  # (B, C, H, W)
+        x = gather_modalities(batch, self.inputs, owner)  # (B, C, H, W)
         return PoseOutput(pose=_check_pose(owner, self.head(self.encoder(x)), x.shape[0]))
 
 

@@ -2,8 +2,14 @@
 
 Sits between the models (plain ``nn.Module``s returning a ``PoseOutput``) and the entry points.
 It owns the loss (eq. 3.1), the optimiser and the plateau scheduler (Table 4.1), the logging
-that TensorBoard shows, and the test-stage collection of per-sequence relative predictions,
-which the evaluation runner integrates into trajectories.
+that TensorBoard shows, the comparison metric ``val/score`` (see ``egofusion.constants``), and
+the test-stage collection of per-sequence relative predictions, which the evaluation runner
+integrates into trajectories.
+
+Checkpoints carry everything needed to rebuild the inputs without a training sequence:
+``checkpoint["egofusion"]`` holds the resolved config, the input metadata of the data module
+(normalisation statistics, preprocessing, modalities, window, crop size) and the per-epoch
+validation history.
 """
 
 from __future__ import annotations
@@ -17,11 +23,32 @@ import lightning.pytorch as pl
 import numpy as np
 import torch
 from torch import nn
+from torchmetrics import MeanMetric
 
+from egofusion.constants import val_score
 from egofusion.models.fusion import PoseOutput
 from egofusion.models.loss import PoseLoss, late_fusion_loss
 
-__all__ = ["EgomotionModule", "NonFiniteLossError"]
+__all__ = ["EgomotionModule", "NonFiniteLossError", "CHECKPOINT_KEY", "pose_errors"]
+
+# The egofusion block of every checkpoint (see the module docstring).
+CHECKPOINT_KEY = "egofusion"
+CHECKPOINT_VERSION = 1
+
+
+def pose_errors(pred: torch.Tensor, target: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Per-pair 3-DoF relative pose errors: translation (m) and rotation (deg).
+
+    ``pred`` and ``target`` are ``(..., 3)`` relative poses (dx, dz, dyaw) in frame t. For
+    planar poses the KITTI RPE over one frame, ``inv(T_gt) @ T_pred``, has translation norm
+    ``||p_xz - t_xz||`` and rotation ``|wrap(p_yaw - t_yaw)|``, so these are exactly the
+    per-pair terms of ``metrics.odometry``'s RPE at a step of one frame.
+    """
+    pred = pred.detach().float().reshape(-1, 3)
+    target = target.detach().float().reshape(-1, 3)
+    trans = torch.linalg.vector_norm(pred[:, :2] - target[:, :2], dim=1)
+    dyaw = torch.remainder(pred[:, 2] - target[:, 2] + math.pi, 2 * math.pi) - math.pi
+    return trans, torch.rad2deg(dyaw.abs())
 
 
 class NonFiniteLossError(FloatingPointError):
@@ -37,7 +64,6 @@ class EgomotionModule(pl.LightningModule):
         loss: the pose loss (eq. 3.1).
         optimizer: a factory ``optimizer(params) -> torch.optim.Optimizer`` (Hydra partial).
         scheduler: a factory ``scheduler(optimizer) -> ReduceLROnPlateau`` or None.
-        monitor: the metric the scheduler and the best checkpoint follow.
         aux_loss_weight: weight of each branch's own loss when the model returns branch poses
             (late fusion).
         channels_last: convert 4-D image inputs to channels_last memory format.
@@ -57,7 +83,6 @@ class EgomotionModule(pl.LightningModule):
         loss: PoseLoss,
         optimizer: Callable[..., torch.optim.Optimizer],
         scheduler: Callable[..., Any] | None = None,
-        monitor: str = "val/loss",
         aux_loss_weight: float = 0.0,
         channels_last: bool = False,
         config: Mapping[str, Any] | None = None,
@@ -72,14 +97,20 @@ class EgomotionModule(pl.LightningModule):
         self.loss = loss
         self.optimizer_factory = optimizer
         self.scheduler_factory = scheduler
-        self.monitor = monitor
         self.aux_loss_weight = float(aux_loss_weight)
         self.channels_last = channels_last
         self.config = dict(config) if config is not None else {}
         self._test_predictions: dict[str, dict[int, np.ndarray]] = defaultdict(dict)
         self._scheduler = None
         self._pending_scheduler_state: dict[str, Any] | None = None
-        self._val_sum, self._val_count = 0.0, 0
+        # Validation accumulators (synchronised across DDP ranks by torchmetrics).
+        self.val_loss_mean = MeanMetric()
+        self.val_rpe_trans = MeanMetric()
+        self.val_rpe_rot = MeanMetric()
+        # One entry per validation epoch: {"epoch", "loss", "rpe_trans", "rpe_rot", "score"}.
+        self.val_history: list[dict[str, float]] = []
+        # What the data module says a checkpoint must carry to rebuild the inputs.
+        self.input_metadata: dict[str, Any] = {}
         if channels_last:
             self.model = self.model.to(memory_format=torch.channels_last)
         # torch.compile'd view of the network, kept out of the module tree so that checkpoints
@@ -117,6 +148,26 @@ class EgomotionModule(pl.LightningModule):
         if stage == "fit" and self.scale_outputs and dm is not None:
             # A resumed run restores the same buffers from its checkpoint afterwards.
             self.set_target_statistics(dm.train_target_mean, dm.train_target_std)
+        if stage == "fit" and dm is not None and hasattr(dm, "checkpoint_metadata"):
+            self.input_metadata = dict(dm.checkpoint_metadata())
+        if stage == "fit" and dm is not None:
+            self._set_example_input(dm)
+
+    def _set_example_input(self, dm: Any) -> None:
+        """One zero batch of the training inputs' shapes, so the model summary counts FLOPs."""
+        from torch.utils.data import default_collate
+
+        try:
+            sample = dm.train_dataset[0]
+        except (AttributeError, IndexError, TypeError):
+            return
+        batch = {
+            k: torch.zeros_like(v)
+            for k, v in default_collate([sample]).items()
+            if torch.is_tensor(v) and v.is_floating_point()
+        }
+        # A tuple: Lightning calls model(*example), and forward takes the batch dict.
+        self.example_input_array = (batch,)
 
     def _losses(self, out: PoseOutput, target: torch.Tensor) -> dict[str, torch.Tensor]:
         if out.branch_poses and self.aux_loss_weight > 0:
@@ -135,8 +186,12 @@ class EgomotionModule(pl.LightningModule):
             )
         batch_size = batch["target"].shape[0]
         if stage == "val":
-            self._val_sum += float(loss.detach()) * batch_size
-            self._val_count += batch_size
+            # val/score is computed on the final pose output only: no loss weight, auxiliary
+            # term or fusion stage enters it (egofusion.constants.val_score).
+            trans, rot = pose_errors(out.pose, batch["target"])
+            self.val_loss_mean.update(loss.detach(), weight=batch_size)
+            self.val_rpe_trans.update(trans)
+            self.val_rpe_rot.update(rot)
         on_step = stage == "train"
         self.log(
             f"{stage}/loss",
@@ -165,13 +220,6 @@ class EgomotionModule(pl.LightningModule):
         return self._shared_step(batch, "val")
 
     def on_train_epoch_end(self) -> None:
-        metrics = self.trainer.callback_metrics
-        # Fig. 4.1: train and validation loss per epoch on shared axes (the "loss" chart of
-        # TensorBoard's CUSTOM SCALARS tab plots these two tags together).
-        if "train/loss_epoch" in metrics:
-            self.log("loss_epoch/train", metrics["train/loss_epoch"], on_epoch=True)
-        if "val/loss" in metrics:
-            self.log("loss_epoch/val", metrics["val/loss"], on_epoch=True)
         opt = self.optimizers(use_pl_optimizer=False)
         self.log("lr", opt.param_groups[0]["lr"], on_epoch=True)
 
@@ -220,28 +268,56 @@ class EgomotionModule(pl.LightningModule):
         return optimizer
 
     def on_validation_epoch_start(self) -> None:
-        self._val_sum, self._val_count = 0.0, 0
+        for metric in (self.val_loss_mean, self.val_rpe_trans, self.val_rpe_rot):
+            metric.reset()
 
     def on_validation_epoch_end(self) -> None:
-        if self.trainer.sanity_checking or self._val_count == 0:
+        if self.trainer.sanity_checking or self.val_rpe_trans.update_count == 0:
             return
-        val_loss = self._val_sum / self._val_count
+        val_loss = float(self.val_loss_mean.compute())
+        rpe_trans = float(self.val_rpe_trans.compute())
+        rpe_rot = float(self.val_rpe_rot.compute())
+        score = val_score(rpe_trans, rpe_rot)
+        self.log("val/rpe_trans", rpe_trans, prog_bar=False)
+        self.log("val/rpe_rot", rpe_rot, prog_bar=False)
+        self.log("val/score", score, prog_bar=True)
+        self.val_history = [h for h in self.val_history if h["epoch"] != self.current_epoch]
+        self.val_history.append(
+            {
+                "epoch": int(self.current_epoch),
+                "loss": val_loss,
+                "rpe_trans": rpe_trans,
+                "rpe_rot": rpe_rot,
+                "score": score,
+            }
+        )
         if self._scheduler is not None:
             self._scheduler.step(val_loss)
 
+    def best_validation(self, key: str = "score") -> dict[str, float] | None:
+        """The validation epoch with the lowest ``key`` (``score`` or ``loss``), or None."""
+        finite = [h for h in self.val_history if math.isfinite(h.get(key, math.nan))]
+        return min(finite, key=lambda h: h[key]) if finite else None
+
     def on_save_checkpoint(self, checkpoint: dict[str, Any]) -> None:
+        checkpoint[CHECKPOINT_KEY] = {
+            "version": CHECKPOINT_VERSION,
+            "config": self.config,
+            "inputs": self.input_metadata,
+            "val_history": list(self.val_history),
+        }
+        # Kept for checkpoints read by older egofusion versions.
         checkpoint["egofusion_config"] = self.config
         if getattr(self, "_scheduler", None) is not None:
             checkpoint["egofusion_scheduler"] = self._scheduler.state_dict()
 
     def on_load_checkpoint(self, checkpoint: dict[str, Any]) -> None:
+        block = checkpoint.get(CHECKPOINT_KEY) or {}
+        self.val_history = list(block.get("val_history", []))
+        if block.get("inputs"):
+            self.input_metadata = dict(block["inputs"])
         state = checkpoint.get("egofusion_scheduler")
         if state is not None and getattr(self, "_scheduler", None) is not None:
             self._scheduler.load_state_dict(state)
         else:
             self._pending_scheduler_state = state
-
-    @staticmethod
-    def worst_value(direction: str = "minimize") -> float:
-        """The value main() returns for a failed run: worse than any real one."""
-        return math.inf if direction == "minimize" else -math.inf

@@ -1,4 +1,4 @@
-"""Hydra SearchPathPlugin: the studies in ``<repo>/sweeps`` become the config group ``study``.
+"""Hydra SearchPathPlugin: the studies in ``sweeps/`` become the config group ``study``.
 
 A plugin (rather than ``hydra.searchpath`` in conf/config.yaml) because eval.yaml composes
 config.yaml, and Hydra only accepts ``hydra.searchpath`` in the primary config.
@@ -11,13 +11,13 @@ from pathlib import Path
 from hydra.core.config_search_path import ConfigSearchPath
 from hydra.plugins.search_path_plugin import SearchPathPlugin
 
-REPO = Path(__file__).resolve().parents[3]
+from egofusion.config_path import CONFIG_DIR, SWEEPS_DIR
 
 
 class EgofusionSearchPathPlugin(SearchPathPlugin):
     def manipulate_search_path(self, search_path: ConfigSearchPath) -> None:
-        conf = (REPO / "conf").resolve()
-        sweeps = REPO / "sweeps"
+        conf = Path(CONFIG_DIR)
+        sweeps = Path(SWEEPS_DIR)
         ours = any(
             elem.path and Path(elem.path.removeprefix("file://")).resolve() == conf
             for elem in search_path.get_path()

@@ -1,0 +1,2 @@
+# No checkpoints and no progress bar (smoke tests: `callbacks=none`).
+{}

@@ -1,0 +1,697 @@
+"""The stages both entry points run: build, fit, test and evaluate, baselines, summaries.
+
+``train.py`` (``egofusion.train``) and ``eval.py`` (``egofusion.eval``) are a few named calls
+into this module. It is the entry points' shared half: it turns the composed Hydra config into
+objects (``hydra.utils.instantiate``) and runs the stages; everything below it (data, models,
+training, evaluation, metrics) takes typed arguments and knows nothing of Hydra.
+
+Only rank 0 of a multi-process run tests, runs baselines and writes outputs; the test stage runs
+on one device, so every test frame is predicted exactly once.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import os
+import sys
+import warnings
+from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import hydra
+import numpy as np
+from omegaconf import DictConfig, OmegaConf
+
+from egofusion.constants import (
+    BASELINES,
+    METRIC_KEYS,
+    METRIC_UNITS,
+    MODEL_FUSION,
+    MONITOR,
+)
+from egofusion.evaluation.runner import write_evaluation, write_json_atomic
+
+log = logging.getLogger("egofusion")
+
+__all__ = [
+    "BASELINE_RUNNERS",
+    "RunResult",
+    "build_callbacks",
+    "build_datamodule",
+    "build_logger",
+    "build_module",
+    "build_trainer",
+    "configure_runtime",
+    "method_name",
+    "run_baselines",
+    "test_and_evaluate",
+    "validate_config",
+    "write_summary",
+]
+
+
+# --------------------------------------------------------------------------- runtime
+
+
+def quiet_lightning() -> None:
+    """One line per message: Lightning's records go through the root (Hydra's) handlers only.
+
+    Lightning attaches its own stream handler to ``lightning.pytorch`` and
+    ``lightning.fabric``; with propagation on as well, every line appeared twice. Its tips
+    (litlogger) and the warnings that don't concern a user of this project are dropped, and
+    Python warnings become one-line log records.
+    """
+    for name in (
+        "lightning",
+        "lightning.pytorch",
+        "lightning.fabric",
+        "lightning_fabric",
+        "pytorch_lightning",
+    ):
+        logger = logging.getLogger(name)
+        for handler in list(logger.handlers):
+            logger.removeHandler(handler)
+        logger.propagate = True
+    for name in (
+        "lightning.pytorch.utilities.rank_zero",
+        "lightning.fabric.utilities.rank_zero",
+    ):
+        logging.getLogger(name).addFilter(_drop_tips)
+    warnings.filterwarnings("ignore", message=r".*isinstance\(treespec, LeafSpec\).*")
+    warnings.filterwarnings("ignore", message=r".*does not have many workers.*")
+    warnings.filterwarnings("ignore", message=r".*litlogger.*")
+    warnings.showwarning = _warning_as_log_line
+
+
+def _drop_tips(record: logging.LogRecord) -> bool:
+    text = record.getMessage()
+    return "litlogger" not in text and "💡 Tip" not in text and "Tip:" not in text[:20]
+
+
+def _warning_as_log_line(message, category, filename, lineno, file=None, line=None) -> None:
+    where = f"{Path(filename).parent.name}/{Path(filename).name}:{lineno}"
+    text = str(message).strip().splitlines()[0] if str(message).strip() else category.__name__
+    logging.getLogger("egofusion.warnings").warning("%s (%s, %s)", text, category.__name__, where)
+
+
+def available_cores() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not Linux
+        return os.cpu_count() or 1
+
+
+def parallel_jobs(cfg: DictConfig) -> int:
+    """How many jobs of this sweep run at once on this machine (launcher n_jobs, else 1)."""
+    try:
+        from hydra.core.hydra_config import HydraConfig
+
+        launcher = HydraConfig.get().launcher
+        return max(1, int(launcher.get("n_jobs", 1) or 1))
+    except Exception:  # noqa: BLE001 - no Hydra context, or a launcher without n_jobs
+        return 1
+
+
+def resolve_threads(cfg: DictConfig) -> int:
+    """``threads``: an int, or ``auto`` = cores / parallel jobs (OMP_NUM_THREADS wins if set)."""
+    value = cfg.get("threads", "auto")
+    if value not in (None, "auto"):
+        return max(1, int(value))
+    if os.environ.get("OMP_NUM_THREADS"):
+        return max(1, int(os.environ["OMP_NUM_THREADS"]))
+    return max(1, available_cores() // parallel_jobs(cfg))
+
+
+def configure_runtime(cfg: DictConfig) -> None:
+    """Quiet logs, threads per job (torch, OpenCV) and seeds, before anything is built."""
+    import cv2
+    import lightning.pytorch as pl
+    import torch
+
+    quiet_lightning()
+    threads = resolve_threads(cfg)
+    torch.set_num_threads(threads)
+    cv2.setNumThreads(threads)
+    log.info("Threads: %d (torch, OpenCV; `threads=N` to change)", threads)
+    pl.seed_everything(int(cfg.seed), workers=True, verbose=False)
+
+
+def validate_config(cfg: DictConfig) -> None:
+    """Check the values that would otherwise fail deep inside Lightning; one line each."""
+    try:
+        int(cfg.seed)
+    except (TypeError, ValueError):
+        raise ValueError(f"seed={cfg.seed!r}: expected an integer") from None
+    lr = cfg.optimizer.get("lr")
+    if lr is not None:
+        try:
+            lr_value = float(lr)
+        except (TypeError, ValueError):
+            raise ValueError(f"optimizer.lr={lr!r}: expected a positive number") from None
+        if not math.isfinite(lr_value) or lr_value <= 0:
+            raise ValueError(f"optimizer.lr={lr}: expected a positive, finite number")
+    epochs = cfg.trainer.get("max_epochs")
+    if epochs is not None and int(epochs) == 0:
+        log.warning(
+            "trainer.max_epochs=0: nothing is trained; the test stage evaluates the "
+            "untrained network"
+        )
+    val_fraction = cfg.data.get("val_fraction")
+    if val_fraction is not None and not 0.0 < float(val_fraction) < 1.0:
+        raise ValueError(f"data.val_fraction={val_fraction}: expected a fraction in (0, 1)")
+
+
+# --------------------------------------------------------------------------- building
+
+
+def method_name(network: Any) -> str:
+    """The key of a trained network in metrics.json (a class attribute of the network)."""
+    return str(getattr(network, "method_name", MODEL_FUSION))
+
+
+def build_datamodule(cfg: DictConfig, **overrides: Any):
+    """The data module of ``cfg.data``; ``overrides`` are typed constructor arguments.
+
+    Built through a partial so that typed objects (a ``Degradation``, normalisation arrays)
+    reach the constructor as they are; Hydra would turn them into config nodes.
+    """
+    factory = hydra.utils.instantiate(cfg.data, _convert_="all", _partial_=True)
+    return factory(**overrides)
+
+
+def build_network(cfg: DictConfig):
+    return hydra.utils.instantiate(cfg.fusion, _convert_="all")
+
+
+def build_module(cfg: DictConfig, network: Any | None = None):
+    """The LightningModule: fusion network, loss, optimizer, scheduler."""
+    from egofusion.training.module import EgomotionModule
+
+    return EgomotionModule(
+        model=network if network is not None else build_network(cfg),
+        loss=hydra.utils.instantiate(cfg.loss),
+        optimizer=hydra.utils.instantiate(cfg.optimizer),
+        scheduler=hydra.utils.instantiate(cfg.scheduler) if cfg.get("scheduler") else None,
+        aux_loss_weight=float(cfg.get("aux_loss_weight", 0.0)),
+        channels_last=bool(cfg.get("channels_last", False)),
+        compile=bool(cfg.get("compile", False)),
+        config=OmegaConf.to_container(cfg, resolve=True),
+    )
+
+
+def _is_multirun() -> bool:
+    try:
+        from hydra.core.hydra_config import HydraConfig
+        from hydra.types import RunMode
+
+        return HydraConfig.get().mode == RunMode.MULTIRUN
+    except Exception:  # noqa: BLE001 - outside Hydra
+        return False
+
+
+def build_callbacks(cfg: DictConfig, extra: Sequence[Any] = ()) -> list[Any]:
+    """Every callback of the ``callbacks`` group, plus ``extra`` (the pruning callback).
+
+    ``save_last``: ``auto`` keeps ``last.ckpt`` (full state, for resume) in single runs and
+    drops it in multiruns and sweeps, whose jobs are rarely resumed and would fill a disk.
+    """
+    nodes = dict(cfg.get("callbacks") or {})
+    save_last = cfg.get("save_last", "auto")
+    keep_last = (not _is_multirun()) if save_last == "auto" else bool(save_last)
+    if not keep_last:
+        nodes.pop("last_checkpoint", None)
+    callbacks = [
+        hydra.utils.instantiate(node, _convert_="all")
+        for name, node in nodes.items()
+        if node is not None and node.get("_target_")
+    ]
+    return callbacks + list(extra)
+
+
+def build_logger(cfg: DictConfig):
+    return hydra.utils.instantiate(cfg.logger) if cfg.get("logger") else False
+
+
+def build_trainer(cfg: DictConfig, run_dir: Path, callbacks: list[Any], logger: Any, **overrides):
+    """``cfg.trainer`` with the run's callbacks, logger and atomic checkpoint writes."""
+    from egofusion.training.checkpoint import AtomicCheckpointIO
+
+    kwargs: dict[str, Any] = dict(
+        callbacks=callbacks,
+        logger=logger,
+        default_root_dir=str(run_dir),
+        enable_checkpointing=any(_is_checkpoint(c) for c in callbacks),
+        plugins=[AtomicCheckpointIO()],
+    )
+    kwargs.update(overrides)
+    precision = _resolve_precision(cfg)
+    if precision is not None:
+        kwargs["precision"] = precision
+    return hydra.utils.instantiate(cfg.trainer, **kwargs, _convert_="all")
+
+
+def _resolve_precision(cfg: DictConfig) -> str | None:
+    """``trainer.precision=auto``: bf16-mixed on CPUs with native bf16 (AMX/AVX-512 BF16)."""
+    if str(cfg.trainer.get("precision", "")) != "auto":
+        return None
+    from egofusion.training.precision import cpu_supports_bf16
+
+    choice = "bf16-mixed" if cpu_supports_bf16() else "32-true"
+    log.info("trainer.precision=auto -> %s", choice)
+    return choice
+
+
+def _is_checkpoint(callback: Any) -> bool:
+    from lightning.pytorch.callbacks import ModelCheckpoint
+
+    return isinstance(callback, ModelCheckpoint)
+
+
+def best_checkpoint(trainer) -> Any | None:
+    """The callback that tracks the monitored metric (``callbacks.model_checkpoint``)."""
+    for cb in trainer.callbacks:
+        if _is_checkpoint(cb) and cb.monitor is not None:
+            return cb
+    return None
+
+
+def test_trainer(cfg: DictConfig, trainer, run_dir: Path):
+    """A one-device trainer for the test stage of a multi-process fit (same logger)."""
+    if trainer.world_size == 1:
+        return trainer
+    import lightning.pytorch as pl
+
+    return pl.Trainer(
+        accelerator=cfg.trainer.accelerator,
+        devices=1,
+        num_nodes=1,
+        precision=trainer.precision,
+        logger=trainer.loggers or False,
+        enable_checkpointing=False,
+        default_root_dir=str(run_dir),
+        enable_progress_bar=True,
+    )
+
+
+# --------------------------------------------------------------------------- checkpoints
+
+
+def find_last_checkpoint(
+    outputs: Path, exclude: Path | None = None, config: Mapping[str, Any] | None = None
+) -> Path | None:
+    """The newest compatible ``checkpoints/last.ckpt`` under ``outputs`` (``resume=true``).
+
+    With ``config``, checkpoints of another model (encoder, fusion, modalities) are skipped,
+    each with a line that says why.
+    """
+    from egofusion.training.checkpoint import (
+        CheckpointError,
+        checkpoint_config,
+        incompatibilities,
+        load_checkpoint,
+    )
+
+    candidates = sorted(
+        (
+            p
+            for p in Path(outputs).glob("**/checkpoints/last.ckpt")
+            if exclude is None or exclude.resolve() not in p.resolve().parents
+        ),
+        key=lambda p: p.stat().st_mtime,
+        reverse=True,
+    )
+    for path in candidates:
+        if config is None:
+            return path
+        try:
+            saved = checkpoint_config(load_checkpoint(path, mmap=True)) or {}
+        except CheckpointError as err:
+            log.warning("resume: skipped %s", err)
+            continue
+        reasons = incompatibilities(saved, config)
+        if not reasons:
+            return path
+        log.warning("resume: skipped %s (another model: %s)", path, "; ".join(reasons))
+    return None
+
+
+def resolve_checkpoint(cfg: DictConfig, run_dir: Path) -> str | None:
+    """The checkpoint ``fit`` continues from: ``ckpt_path``, or the newest for ``resume``."""
+    from egofusion.training.checkpoint import (
+        CheckpointError,
+        checkpoint_config,
+        incompatibilities,
+        load_checkpoint,
+    )
+
+    current = OmegaConf.to_container(cfg, resolve=True)
+    if cfg.get("ckpt_path"):
+        path = Path(cfg.ckpt_path)
+        reasons = incompatibilities(checkpoint_config(load_checkpoint(path, mmap=True)), current)
+        if reasons:
+            raise CheckpointError(
+                f"ckpt_path={path} holds another model: " + "; ".join(reasons)
+            )
+        return str(path)
+    if cfg.get("resume"):
+        found = find_last_checkpoint(Path("outputs"), exclude=run_dir, config=current)
+        if found is None:
+            log.warning(
+                "resume=true but no compatible outputs/**/checkpoints/last.ckpt exists; "
+                "starting fresh"
+            )
+            return None
+        log.info("Resuming from %s", found)
+        return str(found)
+    return None
+
+
+# --------------------------------------------------------------------------- baselines
+
+
+def _mean_motion(datamodule, cache_dir: Path) -> dict[str, np.ndarray]:
+    from egofusion.evaluation.baselines import mean_motion_trajectory
+
+    mean = datamodule.train_target_mean
+    return {s: mean_motion_trajectory(mean, _frames(datamodule, s)) for s in datamodule.test_sequences}
+
+
+def _kiss_icp(datamodule, cache_dir: Path) -> dict[str, np.ndarray]:
+    from egofusion.data.kitti import open_sequence
+    from egofusion.evaluation.baselines import kiss_icp_trajectory_cached
+
+    out = {}
+    for seq in datamodule.test_sequences:
+        sequence = open_sequence(datamodule.dataset_root, seq)
+        if not sequence.has_velodyne:
+            log.warning("kiss_icp: sequence %s has no velodyne scans; skipped", seq)
+            continue
+        # Capped like the ground truth (data.max_frames_per_sequence).
+        out[seq] = kiss_icp_trajectory_cached(sequence, Path(cache_dir))[: _frames(datamodule, seq)]
+    return out
+
+
+def _frames(datamodule, seq: str) -> int:
+    """Frames of a test sequence that the run uses (capped by max_frames_per_sequence)."""
+    if hasattr(datamodule, "frames_used"):
+        return int(datamodule.frames_used(seq))
+    return len(datamodule.test_poses(seq))
+
+
+# name -> runner(datamodule, cache_dir) -> {sequence: (N, 4, 4) trajectory}
+BASELINE_RUNNERS: dict[str, Callable[[Any, Path], dict[str, np.ndarray]]] = {
+    "mean_motion": _mean_motion,
+    "kiss_icp": _kiss_icp,
+}
+assert set(BASELINE_RUNNERS) == set(BASELINES)
+
+
+def run_baselines(names: Sequence[str], datamodule, cache_dir: Path) -> dict[str, dict]:
+    """Trajectories of the named baselines on every test sequence."""
+    unknown = [n for n in names if n not in BASELINE_RUNNERS]
+    if unknown:
+        raise ValueError(
+            f"evaluation.baselines: unknown {unknown}; choose from {sorted(BASELINE_RUNNERS)}"
+        )
+    return {name: BASELINE_RUNNERS[name](datamodule, cache_dir) for name in names}
+
+
+# --------------------------------------------------------------------------- test stage
+
+
+def tensorboard_writer(trainer) -> Any | None:
+    from lightning.pytorch.loggers import TensorBoardLogger
+
+    for lg in trainer.loggers:
+        if isinstance(lg, TensorBoardLogger):
+            return lg.experiment
+    return None
+
+
+def test_and_evaluate(
+    trainer,
+    module,
+    datamodule,
+    run_dir: Path,
+    baselines: Sequence[str],
+    cache_dir: Path,
+    ckpt_path: str | None = None,
+) -> dict[str, Any]:
+    """Predict the test sequences, run the baselines, write every output of the run folder."""
+    name = method_name(module.model)
+    trainer.test(module, datamodule=datamodule, ckpt_path=ckpt_path, verbose=False)
+    predictions = module.test_predictions()
+    if not predictions:
+        log.warning("The test stage predicted no frame (limit_test_batches=0?); no metrics")
+        return {}
+    gt = {s: _ground_truth(datamodule, s) for s in predictions}
+    writer = tensorboard_writer(trainer)
+    metrics = write_evaluation(
+        run_dir,
+        gt,
+        predictions,
+        run_baselines(list(baselines), datamodule, cache_dir),
+        model_name=name,
+        writer=writer,
+        step=trainer.global_step,
+    )
+    write_submission(run_dir, predictions, gt)
+    if writer is not None and metrics:
+        for seq, values in metrics[name].items():
+            for key in METRIC_KEYS:
+                value = values.get(key)
+                if value is not None and math.isfinite(value):
+                    writer.add_scalar(f"test/{seq}/{key}", value, trainer.global_step)
+        writer.flush()
+    return metrics
+
+
+def _ground_truth(datamodule, seq: str) -> np.ndarray | None:
+    if hasattr(datamodule, "has_ground_truth") and not datamodule.has_ground_truth(seq):
+        return None
+    return datamodule.test_poses(seq)
+
+
+def write_submission(run_dir: Path, predictions: Mapping[str, np.ndarray], gt: Mapping) -> None:
+    """``submission/NN.txt`` for sequences without ground truth: the KITTI benchmark's layout
+    (one KITTI pose file per sequence at the archive's root; ``cd submission && zip -r ../s.zip .``)."""
+    from egofusion.data.kitti import write_poses
+    from egofusion.geometry import integrate_targets
+
+    blind = [s for s in predictions if gt.get(s) is None]
+    for seq in blind:
+        write_poses(Path(run_dir) / "submission" / f"{seq}.txt", integrate_targets(predictions[seq]))
+    if blind:
+        log.info("KITTI benchmark files: %s/submission/ (%s)", run_dir, ", ".join(blind))
+
+
+def robustness(
+    cfg: DictConfig, trainer, module, datamodule, run_dir: Path, metrics: Mapping[str, Any]
+) -> dict[str, Any]:
+    """The robustness study (``degrade=[...]``) on the test sequences."""
+    from egofusion.evaluation import robustness as rb
+    from egofusion.evaluation.degrade import parse_degradations
+
+    degradations = parse_degradations(
+        list(cfg.degrade),
+        dict(cfg.get("degrade_strength") or {}),
+        seed=int(cfg.get("degrade_seed", 0)),
+    )
+    return rb.run(
+        trainer,
+        module,
+        lambda degradation: build_datamodule(cfg, test_degradation=degradation),
+        reference=datamodule,
+        run_dir=run_dir,
+        degradations=degradations,
+        clean_metrics=metrics,
+        model=method_name(module.model),
+    )
+
+
+# --------------------------------------------------------------------------- summaries
+
+
+def _short(target: Any) -> str:
+    return str(target or "").rsplit(".", 1)[-1]
+
+
+def _group_choices() -> dict[str, str]:
+    try:
+        from hydra.core.hydra_config import HydraConfig
+
+        return {k: str(v) for k, v in HydraConfig.get().runtime.choices.items() if v is not None}
+    except Exception:  # noqa: BLE001 - outside Hydra
+        return {}
+
+
+def run_hparams(cfg: DictConfig) -> dict[str, Any]:
+    """The run's hyperparameters, flat, as the HPARAMS tab shows them.
+
+    Config groups appear by their option names (``adamw``, ``late``), as typed in overrides.
+    """
+    choices = _group_choices()
+    return {
+        "fusion": choices.get("fusion") or _short(cfg.fusion.get("_target_")),
+        "encoder": choices.get("encoder") or str(cfg.encoder.get("name", "")),
+        "modalities": ",".join(cfg.data.modalities),
+        "optimizer": choices.get("optimizer") or _short(cfg.optimizer.get("_target_")),
+        "lr": float(cfg.optimizer.lr),
+        "weight_decay": float(cfg.optimizer.get("weight_decay", 0.0) or 0.0),
+        "batch_size": int(cfg.data.batch_size),
+        "w_tr": float(cfg.loss.w_tr),
+        "w_rt": float(cfg.loss.w_rt),
+        "max_epochs": int(cfg.trainer.max_epochs),
+        "precision": str(cfg.trainer.precision),
+        "seed": int(cfg.seed),
+    }
+
+
+# Scalar tags the HPARAMS tab shows as metric columns; each is logged as a real series
+# elsewhere (val/* every epoch, test/mean/* at the end), so no lone hp/* scalars are written.
+HPARAM_METRICS = (MONITOR, "val/rpe_trans", "val/rpe_rot", *(f"test/mean/{k}" for k in METRIC_KEYS))
+
+
+def log_hparams(cfg: DictConfig, trainer, module, metrics: Mapping[str, Any]) -> None:
+    """Config text, the train-vs-val chart and the HPARAMS row of this run (TensorBoard)."""
+    from torch.utils.tensorboard.summary import hparams
+
+    writer = tensorboard_writer(trainer)
+    if writer is None:
+        return
+    text = OmegaConf.to_yaml(cfg, resolve=True)
+    writer.add_text("config", "```yaml\n" + text + "\n```", 0)
+    writer.add_custom_scalars(
+        {
+            "loss": {
+                "train vs val loss, per epoch": [
+                    "Multiline",
+                    ["train/loss_epoch", "val/loss"],
+                ],
+                "val/score, per epoch": ["Multiline", [MONITOR]],
+            }
+        }
+    )
+    name = method_name(module.model)
+    mean = metrics.get(name, {}).get("mean", {})
+    values = {MONITOR: None}
+    best = module.best_validation("score")
+    if best is not None:
+        values = {MONITOR: best["score"], "val/rpe_trans": best["rpe_trans"], "val/rpe_rot": best["rpe_rot"]}
+    for key in METRIC_KEYS:
+        if mean.get(key) is not None and math.isfinite(mean[key]):
+            values[f"test/mean/{key}"] = float(mean[key])
+    metric_dict = {k: float(v) for k, v in values.items() if v is not None}
+    flat = run_hparams(cfg)
+    domains = _discrete_domains(cfg, flat)
+    exp, ssi, sei = hparams(flat, metric_dict or {MONITOR: math.nan}, hparam_domain_discrete=domains)
+    for summary in (exp, ssi, sei):
+        writer.file_writer.add_summary(summary)
+    writer.flush()
+
+
+def _discrete_domains(cfg: DictConfig, flat: Mapping[str, Any]) -> dict[str, list[Any]]:
+    """Domains of the swept string/int hyperparameters, so HPARAMS shows their columns."""
+    domains: dict[str, list[Any]] = {}
+    try:
+        from hydra.core.hydra_config import HydraConfig
+
+        params = dict(HydraConfig.get().sweeper.get("params") or {})
+    except Exception:  # noqa: BLE001 - outside Hydra
+        params = {}
+    aliases = {"optimizer": "optimizer", "fusion": "fusion", "encoder": "encoder", "seed": "seed",
+               "data.batch_size": "batch_size", "data.modalities": "modalities"}
+    for key, name in aliases.items():
+        value = flat.get(name)
+        if key in params and isinstance(value, str | int) and not isinstance(value, bool):
+            spec = str(params[key])
+            if "(" in spec:  # interval(...), range(...): not a discrete list
+                continue
+            options = [o.strip() for o in spec.split(",") if o.strip()]
+            if name in ("optimizer", "fusion", "encoder"):
+                domains[name] = sorted({str(value), *options})
+            elif isinstance(value, int):
+                try:
+                    domains[name] = sorted({value, *(int(o) for o in options)})
+                except ValueError:
+                    pass
+            else:
+                domains[name] = sorted({str(value), *options})
+    return domains
+
+
+def optimized_value(key: str, module, metrics: Mapping[str, Any]) -> float:
+    """The value main() returns for ``optimized_metric`` (+inf when it is missing)."""
+    value: float | None
+    if key.startswith("val/"):
+        field = key.split("/", 1)[1]
+        best = module.best_validation("score" if key == MONITOR else field)
+        value = None if best is None else best.get(field)
+    elif key.startswith("test/"):
+        # e.g. test/mean/rpe_trans or test/09/t_rel
+        _, seq, metric = key.split("/")
+        value = metrics.get(method_name(module.model), {}).get(seq, {}).get(metric)
+    else:
+        raise ValueError(f"optimized_metric={key}: expected val/<metric> or test/<seq>/<metric>")
+    if value is None or not math.isfinite(float(value)):
+        return math.inf
+    return float(value)
+
+
+def write_summary(run_dir: Path, optimized_metric: str, value: float, module) -> dict[str, Any]:
+    """``<run>/summary.json``: the optimised metric and the validation metrics of the best epoch."""
+    best = module.best_validation("score")
+    summary = {
+        "optimized_metric": optimized_metric,
+        "value": value,
+        "best_epoch": None if best is None else int(best["epoch"]),
+        "val": {
+            k: (None if best is None else best[k]) for k in ("rpe_trans", "rpe_rot", "score")
+        },
+    }
+    write_json_atomic(summary, Path(run_dir) / "summary.json")
+    return summary
+
+
+def print_summary(metrics: Mapping[str, Any], run_dir: Path) -> None:
+    from rich.console import Console
+    from rich.markup import escape
+    from rich.table import Table
+
+    table = Table(title="Test metrics (3-DoF), mean over the test sequences", caption=str(run_dir))
+    table.add_column("method")
+    for key in METRIC_KEYS:
+        table.add_column(escape(f"{key} [{METRIC_UNITS[key]}]"), justify="right", no_wrap=True)
+    for method, per_seq in metrics.items():
+        mean = per_seq.get("mean", {})
+        table.add_row(
+            method,
+            *(
+                "nan" if mean.get(k) is None or not math.isfinite(mean[k]) else f"{mean[k]:.4g}"
+                for k in METRIC_KEYS
+            ),
+        )
+    Console(file=sys.stderr, width=max(100, Console(file=sys.stderr).width)).print(table)
+
+
+def record_latest(run_dir: Path) -> None:
+    """``outputs/latest.txt`` names the newest run folder.
+
+    A text file, not a ``latest`` symlink: TensorBoard follows links while walking ``--logdir
+    outputs``, so a link made the newest run appear twice in every tab.
+    """
+    from egofusion.atomic import atomic_write_text
+
+    outputs = Path("outputs")
+    try:
+        if (outputs / "latest").is_symlink():
+            (outputs / "latest").unlink()  # left by earlier egofusion versions
+        atomic_write_text(outputs / "latest.txt", str(Path(run_dir).resolve()) + "\n")
+    except OSError:
+        pass
+
+
+class RunResult(dict):
+    """What a run produced: ``metrics``, ``summary`` and ``run_dir`` (a plain dict)."""

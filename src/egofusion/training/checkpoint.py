@@ -1,0 +1,173 @@
+"""Checkpoints that survive kills, resume without losing the best, and refuse the wrong model.
+
+- ``AtomicCheckpointIO`` writes every checkpoint to a temporary file in the checkpoint's own
+  folder and renames it into place, so a kill while ``last.ckpt`` is written leaves the
+  previous good file (a temporary file on another file system, as ``TMPDIR`` on tmpfs, could
+  not be renamed atomically). A checkpoint that can't be read names the file.
+- ``BestCheckpoint`` is Lightning's ``ModelCheckpoint`` that keeps tracking the best score
+  across a resume into a new run folder: the score, and the best file itself, come along.
+- ``load_checkpoint`` / ``check_compatible`` read the egofusion block of a checkpoint and say
+  why a checkpoint does not fit the configured model.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import pickle
+import shutil
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import torch
+from lightning.fabric.plugins.io.torch_io import TorchCheckpointIO
+from lightning.pytorch.callbacks import ModelCheckpoint
+
+from egofusion.training.module import CHECKPOINT_KEY
+
+log = logging.getLogger(__name__)
+
+__all__ = [
+    "AtomicCheckpointIO",
+    "BestCheckpoint",
+    "CheckpointError",
+    "load_checkpoint",
+    "checkpoint_config",
+    "incompatibilities",
+    "MODEL_KEYS",
+]
+
+# Config entries that define the network's parameters: a checkpoint whose values differ can't
+# be loaded into the configured model.
+MODEL_KEYS = ("fusion", "encoder", "data.modalities", "data.window", "data.pair_rgb")
+
+
+class CheckpointError(RuntimeError):
+    """A checkpoint that can't be read or doesn't fit the configured model."""
+
+
+def _read(path: Path, mmap: bool = False) -> dict[str, Any]:
+    try:
+        return torch.load(path, map_location="cpu", weights_only=False, mmap=mmap)
+    except (EOFError, RuntimeError, pickle.UnpicklingError, OSError, ValueError) as err:
+        size = path.stat().st_size if path.exists() else 0
+        raise CheckpointError(
+            f"{path}: cannot read this checkpoint ({type(err).__name__}: {err}; {size} bytes). "
+            "It is truncated or not a checkpoint; use another one, e.g. best.ckpt of the run."
+        ) from err
+
+
+class AtomicCheckpointIO(TorchCheckpointIO):
+    """Lightning checkpoint I/O with write-to-temporary-then-rename in the target folder."""
+
+    def save_checkpoint(
+        self, checkpoint: dict[str, Any], path: str | os.PathLike, storage_options: Any = None
+    ) -> None:
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+        try:
+            torch.save(checkpoint, tmp)
+            with open(tmp, "rb") as f:
+                os.fsync(f.fileno())
+            os.replace(tmp, path)
+        except BaseException:
+            tmp.unlink(missing_ok=True)
+            raise
+
+    def load_checkpoint(
+        self, path: str | os.PathLike, map_location: Any = None, weights_only: bool | None = None
+    ) -> dict[str, Any]:
+        path = Path(path)
+        if not path.is_file():
+            raise CheckpointError(f"{path}: no such checkpoint")
+        return _read(path)
+
+
+class BestCheckpoint(ModelCheckpoint):
+    """``ModelCheckpoint`` whose best score survives a resume into another run folder.
+
+    Lightning restores the best score only when the checkpoint folder is unchanged; egofusion
+    resumes into a new run folder, so best.ckpt would be overwritten by the first epoch after the
+    resume even when it is worse. Here the score is always restored, and the previous best file
+    is copied into the new folder so ``test_ckpt=best`` still finds it.
+    """
+
+    def load_state_dict(self, state_dict: dict[str, Any]) -> None:
+        previous_dir = state_dict.get("dirpath")
+        super().load_state_dict(state_dict)
+        if self.monitor is None or previous_dir is None or previous_dir == self.dirpath:
+            return
+        score = state_dict.get("best_model_score")
+        old_best = Path(str(state_dict.get("best_model_path", "")))
+        if score is None or not old_best.is_file() or self.dirpath is None:
+            return
+        new_best = Path(self.dirpath) / old_best.name
+        new_best.parent.mkdir(parents=True, exist_ok=True)
+        if not new_best.exists():
+            shutil.copy2(old_best, new_best)
+        self.best_model_score = score
+        self.best_model_path = str(new_best)
+        self.best_k_models = {str(new_best): score}
+        self.kth_best_model_path = str(new_best)
+        self.kth_value = score
+        log.info("Resumed best-checkpoint tracking: %s = %.6g (%s)", self.monitor, score, old_best)
+
+
+def load_checkpoint(path: str | os.PathLike, mmap: bool = False) -> dict[str, Any]:
+    """Read an egofusion checkpoint; errors name the file and what is wrong."""
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(
+            f"ckpt_path={path} does not exist (expected <run>/checkpoints/best.ckpt)"
+        )
+    ckpt = _read(path, mmap=mmap)
+    if checkpoint_config(ckpt) is None:
+        raise CheckpointError(f"{path} is not an egofusion checkpoint (no stored config)")
+    return ckpt
+
+
+def checkpoint_config(ckpt: Mapping[str, Any]) -> dict[str, Any] | None:
+    """The resolved run config stored in a checkpoint (any egofusion version), or None."""
+    block = ckpt.get(CHECKPOINT_KEY)
+    if isinstance(block, Mapping) and block.get("config"):
+        return dict(block["config"])
+    legacy = ckpt.get("egofusion_config")
+    return dict(legacy) if legacy else None
+
+
+def checkpoint_inputs(ckpt: Mapping[str, Any]) -> dict[str, Any]:
+    """The input metadata (normalisation, preprocessing, modalities, window) of a checkpoint."""
+    block = ckpt.get(CHECKPOINT_KEY)
+    return dict(block.get("inputs") or {}) if isinstance(block, Mapping) else {}
+
+
+def _select(tree: Mapping[str, Any], dotted: str) -> Any:
+    node: Any = tree
+    for part in dotted.split("."):
+        if not isinstance(node, Mapping) or part not in node:
+            return None
+        node = node[part]
+    return node
+
+
+def _strip(node: Any) -> Any:
+    """A config node without keys that don't change the parameters (pretrained, dropout)."""
+    if isinstance(node, Mapping):
+        return {
+            k: _strip(v) for k, v in node.items() if k not in ("pretrained", "dropout", "conv_dropout")
+        }
+    if isinstance(node, list | tuple):
+        return [_strip(v) for v in node]
+    return node
+
+
+def incompatibilities(saved: Mapping[str, Any], current: Mapping[str, Any]) -> list[str]:
+    """``key: saved != current`` for every model-defining key that differs."""
+    out = []
+    for key in MODEL_KEYS:
+        a, b = _strip(_select(saved, key)), _strip(_select(current, key))
+        if a != b:
+            out.append(f"{key}: checkpoint {a!r} != configured {b!r}")
+    return out
