@@ -87,6 +87,7 @@ __all__ = [
     "load_cache",
     "build_sequence_cache",
     "build_caches",
+    "files_digest",
     "file_lock",
     "remove_dead_temp_files",
     "frame_progress",
@@ -188,7 +189,7 @@ def _source_files(seq: Any, config: PrepConfig, n: int) -> list[Path]:
     return files
 
 
-def _files_digest(root: Path, files: Sequence[Path]) -> dict[str, Any]:
+def files_digest(root: Path, files: Sequence[Path]) -> dict[str, Any]:
     """One sha1 over (path relative to root, size, mtime_ns) of every file; stat only.
 
     ~10 us a file: a 4541-frame sequence with scans costs ~0.1 s on each start.
@@ -259,7 +260,7 @@ def _key_payload(seq: Any, config: PrepConfig, n_frames: int, plan: ResamplePlan
         "sequence": seq.seq_id,
         "n_frames": n_frames,
         "scale": float(seq.calib.scale),
-        "files": _files_digest(Path(seq.root), _source_files(seq, config, n_frames)),
+        "files": files_digest(Path(seq.root), _source_files(seq, config, n_frames)),
         "versions": _versions(config),
     }
 

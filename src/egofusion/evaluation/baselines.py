@@ -11,7 +11,10 @@ Both return camera-0 poses ``T_w_cam0`` ``(N, 4, 4)`` in KITTI convention, first
   velodyne-frame poses into camera 0 (``Tr @ P @ inv(Tr)``, as KISS-ICP's own KITTI loader does).
 - :func:`kiss_icp_trajectory_cached`: the same per sequence, cached as a KITTI poses file under
   ``<cache_dir>/baselines/kiss_icp/<seq>-<hash>.txt``; the hash covers everything that changes
-  the answer (data, calibration, kiss-icp version and configuration).
+  the answer (name, size and mtime of every scan, the calibration, the frame count, kiss-icp's
+  version and configuration). One process computes it under an ``fcntl`` lock on
+  ``<seq>-<hash>.lock``; processes started together wait and reuse it. Scans are read one at a
+  time, so memory stays flat in the sequence length.
 
 Numpy plus kiss-icp (imported lazily); no torch, Lightning or Hydra.
 """
@@ -19,10 +22,10 @@ Numpy plus kiss-icp (imported lazily); no torch, Lightning or Hydra.
 from __future__ import annotations
 
 import hashlib
+import itertools
 import json
 import logging
 import os
-import tempfile
 import time
 from collections.abc import Iterable
 from dataclasses import dataclass
@@ -32,8 +35,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from egofusion.data.kitti import KittiFormatError, NoVelodyneError, read_poses, write_poses
-from egofusion.geometry import integrate_targets
+from egofusion.data.kitti import KittiFormatError, NoVelodyneError, read_poses
+from egofusion.geometry import integrate_targets, poses_to_kitti_rows
 
 if TYPE_CHECKING:
     from kiss_icp.config import KISSConfig
@@ -171,9 +174,13 @@ def _track(items: Iterable[Any], total: int | None, description: str, enabled: b
     if not enabled:
         yield from items
         return
-    from rich.progress import track
+    from egofusion.data.cache import frame_progress
 
-    yield from track(items, total=total, description=description, transient=True)
+    with frame_progress(True, unit="scans") as bar:
+        task = bar.add_task(description, total=total)
+        for item in items:
+            yield item
+            bar.advance(task)
 
 
 def run_kiss_icp(
@@ -184,6 +191,7 @@ def run_kiss_icp(
     voxel_size: float | None = None,
     progress: bool = False,
     config: KISSConfig | None = None,
+    max_frames: int | None = None,
 ) -> KissICPResult:
     """Run KISS-ICP over ``scans`` and return poses, per-frame timings and point counts.
 
@@ -194,12 +202,16 @@ def run_kiss_icp(
         max_range, deskew, voxel_size: see :func:`kiss_icp_config`; ignored if ``config``.
         progress: show a rich progress bar.
         config: a ready ``KISSConfig`` instead of the three arguments above.
+        max_frames: use only the first ``max_frames`` scans (None: all).
 
     Returns camera-0 poses ``T_w_cam0 = Tr @ T_w_velo @ inv(Tr)``, re-anchored so the first
     is exactly identity (KISS-ICP starts at identity already; this only removes round-off).
     """
     KissICP, _ = _import_kiss_icp()
     scan_iter, Tr, total = _scan_source(scans, T_cam0_velo)
+    if max_frames is not None:
+        scan_iter = itertools.islice(scan_iter, max_frames)
+        total = max_frames if total is None else min(total, max_frames)
     if config is None:
         config = kiss_icp_config(max_range=max_range, deskew=deskew, voxel_size=voxel_size)
     odometry = KissICP(config=config)
@@ -264,21 +276,34 @@ def kiss_icp_poses(
 # --------------------------------------------------------------------------- cache
 
 
-def kiss_icp_cache_key(sequence: KittiSequence, config: KISSConfig) -> str:
-    """16 hex digits over what decides the result: the sequence's root path and id, its scan
-    count and total scan bytes, ``T_cam0_velo``, the kiss-icp version and the full config."""
+def _n_scans(sequence: KittiSequence, max_frames: int | None) -> int:
+    n = len(sequence)
+    return n if max_frames is None else min(n, int(max_frames))
+
+
+def kiss_icp_cache_key(
+    sequence: KittiSequence, config: KISSConfig, max_frames: int | None = None
+) -> str:
+    """16 hex digits over what decides the result: the sequence's root path and id, the frame
+    count, the name, size and mtime of every scan used and of ``calib.txt`` (one hash of the
+    list, stat only), ``T_cam0_velo``, the kiss-icp version and its full config."""
+    from egofusion.data.cache import files_digest
+
     if not sequence.has_velodyne or sequence.scan_paths is None:
         raise NoVelodyneError(
             f"sequence {sequence.seq_id} ({sequence.path}) has no velodyne/ scans, so there is "
             "no KISS-ICP baseline for it (KITTI's 03); skip it"
         )
+    n = _n_scans(sequence, max_frames)
+    files = [sequence.path / "calib.txt", *sequence.scan_paths[:n]]
     payload = {
         "root": str(Path(sequence.root).resolve()),
         "seq": sequence.seq_id,
-        "n_scans": len(sequence.scan_paths),
-        "scan_bytes": sum(p.stat().st_size for p in sequence.scan_paths),
+        "n_scans": n,
+        "files": files_digest(Path(sequence.root), files),
         "T_cam0_velo": [round(float(v), 12) for v in np.ravel(sequence.calib.T_cam0_velo)],
         "kiss_icp": _kiss_icp_version(),
+        "numpy": np.__version__,
         "config": config.model_dump(),
     }
     blob = json.dumps(payload, sort_keys=True, default=str).encode()
@@ -286,23 +311,49 @@ def kiss_icp_cache_key(sequence: KittiSequence, config: KISSConfig) -> str:
 
 
 def kiss_icp_cache_path(
-    sequence: KittiSequence, cache_dir: str | os.PathLike, config: KISSConfig
+    sequence: KittiSequence,
+    cache_dir: str | os.PathLike,
+    config: KISSConfig,
+    max_frames: int | None = None,
 ) -> Path:
     """``<cache_dir>/baselines/kiss_icp/<seq>-<hash>.txt``."""
-    key = kiss_icp_cache_key(sequence, config)
+    key = kiss_icp_cache_key(sequence, config, max_frames)
     return Path(cache_dir) / CACHE_SUBDIR / f"{sequence.seq_id}-{key}.txt"
 
 
-def _write_json_atomic(path: Path, data: dict[str, Any]) -> None:
+def _write_atomic(path: Path, text: str) -> None:
+    """Write via ``<name>.tmp-<pid>`` + ``os.replace``: a dead writer's temp file is known."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    tmp = path.with_name(f"{path.name}.tmp-{os.getpid()}")
     try:
-        with os.fdopen(fd, "w") as f:
-            json.dump(data, f, indent=2, sort_keys=True, default=str)
+        with open(tmp, "w") as f:
+            f.write(text)
+            f.flush()
+            os.fsync(f.fileno())
         os.replace(tmp, path)
     except BaseException:
-        Path(tmp).unlink(missing_ok=True)
+        tmp.unlink(missing_ok=True)
         raise
+
+
+def _poses_text(T_w_cam0: np.ndarray) -> str:
+    rows = poses_to_kitti_rows(np.asarray(T_w_cam0, dtype=np.float64))  # (N, 12), as write_poses
+    return "".join(" ".join(f"{v:.12e}" for v in r) + "\n" for r in rows)
+
+
+def _read_cached(path: Path, n: int, seq_id: str) -> np.ndarray | None:
+    if not path.is_file():
+        return None
+    try:
+        poses = read_poses(path)
+    except KittiFormatError as exc:
+        log.warning("unreadable KISS-ICP cache (%s); recomputing", exc)
+        return None
+    if poses.shape != (n, 4, 4):
+        log.warning("%s holds %d poses, sequence has %d; recomputing", path, len(poses), n)
+        return None
+    log.info("KISS-ICP sequence %s: reusing %s", seq_id, path)
+    return poses
 
 
 def kiss_icp_trajectory_cached(
@@ -312,33 +363,34 @@ def kiss_icp_trajectory_cached(
     deskew: bool = False,
     voxel_size: float | None = None,
     progress: bool = False,
+    max_frames: int | None = None,
 ) -> np.ndarray:
     """KISS-ICP trajectory ``(N, 4, 4)`` T_w_cam0 of ``sequence``, computed once and cached.
 
     The poses live in ``<cache_dir>/baselines/kiss_icp/<seq>-<hash>.txt`` (KITTI format, 12
-    numbers a line, written via temp file + ``os.replace``), next to a ``.json`` with the
-    inputs of the hash and the timing. A cached file with the wrong frame count or an
-    unreadable one is recomputed. Sequences without velodyne raise ``NoVelodyneError``
-    (a ``KittiFormatError``); callers skip them.
+    numbers a line, written via ``<name>.tmp-<pid>`` + ``os.replace``), next to a ``.json`` with
+    the inputs of the hash and the timing. A cached file with the wrong frame count or an
+    unreadable one is recomputed. ``max_frames`` keeps the first frames only (as
+    ``data.max_frames_per_sequence`` does for the ground truth). Concurrent callers compute it
+    once: the others wait on ``<seq>-<hash>.lock`` and read the result. Sequences without
+    velodyne raise ``NoVelodyneError`` (a ``KittiFormatError``); callers skip them.
     """
-    config = kiss_icp_config(max_range=max_range, deskew=deskew, voxel_size=voxel_size)
-    path = kiss_icp_cache_path(sequence, cache_dir, config)  # raises for no velodyne
-    n = len(sequence)
-    if path.is_file():
-        try:
-            poses = read_poses(path)
-            if poses.shape == (n, 4, 4):
-                log.info("KISS-ICP sequence %s: reusing %s", sequence.seq_id, path)
-                return poses
-            log.warning("%s holds %d poses, sequence has %d; recomputing", path, len(poses), n)
-        except KittiFormatError as exc:
-            log.warning("unreadable KISS-ICP cache (%s); recomputing", exc)
+    from egofusion.data.cache import file_lock, remove_dead_temp_files
 
-    result = run_kiss_icp(sequence, config=config, progress=progress)
-    write_poses(path, result.poses)  # atomic (temp + os.replace) in data.kitti
-    _write_json_atomic(
-        path.with_suffix(".json"),
-        {
+    config = kiss_icp_config(max_range=max_range, deskew=deskew, voxel_size=voxel_size)
+    path = kiss_icp_cache_path(sequence, cache_dir, config, max_frames)  # raises: no velodyne
+    n = _n_scans(sequence, max_frames)
+    poses = _read_cached(path, n, sequence.seq_id)
+    if poses is not None:
+        return poses
+    with file_lock(path.with_suffix(".lock")):
+        poses = _read_cached(path, n, sequence.seq_id)  # built while this process waited?
+        if poses is not None:
+            return poses
+        remove_dead_temp_files(path.parent)
+        result = run_kiss_icp(sequence, config=config, progress=progress, max_frames=n)
+        _write_atomic(path, _poses_text(result.poses))
+        meta = {
             "sequence": sequence.seq_id,
             "root": str(Path(sequence.root).resolve()),
             "frames": n,
@@ -346,6 +398,9 @@ def kiss_icp_trajectory_cached(
             "config": config.model_dump(),
             "seconds_per_frame": result.seconds_per_frame,
             "points_per_scan": float(result.points.mean()),
-        },
-    )
+            "build_pid": os.getpid(),
+        }
+        _write_atomic(
+            path.with_suffix(".json"), json.dumps(meta, indent=2, sort_keys=True, default=str)
+        )
     return read_poses(path)  # what a later call will read: identical round-off either way
