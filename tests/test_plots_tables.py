@@ -13,7 +13,9 @@ from egofusion.evaluation.plots import (
     plot_metric_boxplots,
     plot_overlay,
     plot_rpe_over_time,
+    plot_segment_boxplots,
     plot_trajectories,
+    segment_distributions,
 )
 from egofusion.evaluation.tables import (
     comparison_table,
@@ -23,6 +25,7 @@ from egofusion.evaluation.tables import (
     write_robustness_table,
 )
 from egofusion.geometry import se2_to_se3
+from egofusion.metrics.odometry import t_rel_r_rel
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
@@ -98,6 +101,58 @@ def test_boxplots_ignore_mean_and_nan():
     points = [line.get_ydata() for line in ax_t.lines if line.get_gid() == "values"]
     assert [sorted(p) for p in points] == [[11.0, 15.0], [30.0]]
     assert all(999.0 not in line.get_ydata() for ax in fig.axes for line in ax.lines)
+
+
+def _segment_inputs():
+    """Two sequences (one 400 m long, one 60 m: shorter than the devkit's first segment)."""
+    gt = {"09": _traj(400, scale=1.0), "10": _traj(60, scale=1.0)}
+    trajectories = {
+        "fusion": {s: _traj(len(g), scale=1.05) for s, g in gt.items()},
+        "kiss_icp": {s: _traj(len(g), yaw_gain=1.1) for s, g in gt.items()},
+    }
+    return gt, trajectories
+
+
+def test_segment_distributions_average_to_the_devkit_values():
+    gt, trajectories = _segment_inputs()
+    dists = segment_distributions(gt, trajectories, dof=3)
+    for method, per_seq in trajectories.items():
+        t_rel, r_rel = t_rel_r_rel(gt["09"], per_seq["09"], dof=3)
+        seg_t, seg_r = dists["t_rel"][("09", method)], dists["r_rel"][("09", method)]
+        assert seg_t.size > 10 and seg_t.std() > 0  # a distribution, not one value
+        assert seg_t.mean() == pytest.approx(t_rel) and seg_r.mean() == pytest.approx(r_rel)
+        assert dists["t_rel"][("10", method)].size == 0  # 60 m: no 100 m segment
+
+
+def test_boxplots_show_per_segment_distributions_per_sequence_and_method(tmp_path):
+    gt, trajectories = _segment_inputs()
+    fig = plot_metric_boxplots({}, tmp_path / "boxplots.png", gt=gt, trajectories=trajectories)
+    assert _is_png(tmp_path / "boxplots.png")
+    assert fig is not None and len(fig.axes) == 2
+    for ax in fig.axes:
+        boxes = [p.get_gid() for p in ax.patches if (p.get_gid() or "").startswith("segments:")]
+        assert sorted(boxes) == ["segments:fusion", "segments:kiss_icp"]  # 09 only; 10 is empty
+        ticks = [t.get_text() for t in ax.get_xticklabels()]
+        assert ticks == ["09", "10\n(no 100 m segment)"]
+    assert fig.axes[0].get_ylabel() == "t_rel (%) per segment"
+    assert "Per-segment" in fig._suptitle.get_text()
+    assert isinstance(plot_segment_boxplots(gt, trajectories), Figure)
+
+
+def test_trajectory_plot_draws_ground_truth_dashed_on_top():
+    gt = _traj()
+    ax = plot_trajectories(gt, {"kiss_icp": gt.copy(), "fusion": _traj(scale=1.1)}).axes[0]
+    truth = next(line for line in ax.lines if line.get_label() == "ground truth")
+    others = [line for line in ax.lines if line.get_label() in ("kiss_icp", "fusion")]
+    assert truth.get_linestyle() != "-" and all(truth.zorder > o.zorder for o in others)
+
+
+def test_rpe_plot_has_a_title(tmp_path):
+    gt = _traj()
+    fig = plot_rpe_over_time(gt, {"a": _traj(scale=1.1)}, tmp_path / "rpe_09.png")
+    assert fig._suptitle.get_text().startswith("Sequence 09: Relative pose error per frame pair")
+    fig = plot_rpe_over_time(gt, {"a": _traj(scale=1.1)}, title="mine")
+    assert fig._suptitle.get_text() == "mine"
 
 
 # ------------------------------------------------------------------------------ tables

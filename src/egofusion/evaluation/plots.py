@@ -1,5 +1,5 @@
-"""Figures of the evaluation stage: trajectories (Fig. 4.4), RPE over time (Fig. 4.5), metric box
-plots (Fig. 4.6) and robustness overlays (Fig. 4.9).
+"""Figures of the evaluation stage: trajectories (Fig. 4.4), RPE over time (Fig. 4.5), box plots
+of the per-segment KITTI errors (Fig. 4.6) and robustness overlays (Fig. 4.9).
 
 Figures are built as ``matplotlib.figure.Figure`` objects with the Agg canvas, never through
 pyplot: nothing is registered in pyplot's global figure list, so there is nothing to close,
@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 import os
-import tempfile
+import re
 from collections.abc import Mapping
 from pathlib import Path
 
@@ -19,10 +19,19 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
+from egofusion.atomic import atomic_write
+from egofusion.constants import METRIC_UNITS
 from egofusion.geometry import relative_se3, rotation_angle
-from egofusion.metrics.odometry import rpe_per_pair
+from egofusion.metrics.odometry import SEGMENT_LENGTHS, rpe_per_pair, segment_errors
 
-__all__ = ["plot_trajectories", "plot_rpe_over_time", "plot_metric_boxplots", "plot_overlay"]
+__all__ = [
+    "plot_trajectories",
+    "plot_rpe_over_time",
+    "segment_distributions",
+    "plot_segment_boxplots",
+    "plot_metric_boxplots",
+    "plot_overlay",
+]
 
 PathLike = str | os.PathLike
 
@@ -34,18 +43,8 @@ def _new_figure(figsize: tuple[float, float]) -> Figure:
 
 
 def _save(fig: Figure, path: PathLike | None, dpi: int = 150) -> None:
-    if path is None:
-        return
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}-", suffix=".png")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            fig.savefig(f, format="png", dpi=dpi)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    if path is not None:
+        atomic_write(path, lambda tmp: fig.savefig(tmp, format="png", dpi=dpi))
 
 
 def _check_poses(name: str, T: np.ndarray) -> np.ndarray:
@@ -66,15 +65,20 @@ def plot_trajectories(
 ) -> Figure:
     """Ground truth and predicted trajectories ``(N, 4, 4)`` in the x-z (road) plane (Fig. 4.4).
 
-    x to the right, z (forward) up, equal aspect; a marker at the common start.
+    x to the right, z (forward) up, equal aspect; a marker at the common start. The ground
+    truth is drawn dashed and on top of every prediction, so a method that follows it closely
+    (KISS-ICP) cannot hide it.
     """
     gt = _check_poses("gt", gt)
     fig = _new_figure((6.0, 6.0))
     ax = fig.add_subplot()
-    ax.plot(gt[:, 0, 3], gt[:, 2, 3], color="black", lw=2.0, label="ground truth")
+    ax.plot(
+        gt[:, 0, 3], gt[:, 2, 3], color="black", lw=1.6, ls=(0, (5, 3)), label="ground truth",
+        zorder=4,
+    )  # fmt: skip
     for name, T in preds.items():
         T = _check_poses(name, T)
-        ax.plot(T[:, 0, 3], T[:, 2, 3], lw=1.2, ls=linestyle, alpha=alpha, label=name)
+        ax.plot(T[:, 0, 3], T[:, 2, 3], lw=1.8, ls=linestyle, alpha=alpha, label=name, zorder=2)
     ax.plot(gt[0, 0, 3], gt[0, 2, 3], "ks", ms=7, label="start", zorder=5)
     ax.set_xlabel("x (m)")
     ax.set_ylabel("z (m)")
@@ -92,14 +96,17 @@ def plot_rpe_over_time(
     preds: Mapping[str, np.ndarray],
     path: PathLike | None = None,
     dt: float = 0.1,
-    dof: int = 6,
+    dof: int = 3,
     title: str = "",
 ) -> Figure:
     """Per-frame RPE of each method with the ground-truth velocities (Fig. 4.5).
 
     Top: translation RPE (m) and ground-truth linear velocity (m/s, twin axis); bottom:
     rotation RPE (deg) and ground-truth angular velocity (deg/s). Pair i -> i+1 is drawn at
-    time ``(i + 1) * dt`` (KITTI records at 10 Hz, ``dt = 0.1`` s).
+    time ``(i + 1) * dt`` (KITTI records at 10 Hz, ``dt = 0.1`` s). ``dof=3`` (the default)
+    is the planar form of metrics.json, so the curves average to its ``rpe_trans``/``rpe_rot``.
+    Without ``title`` the figure is titled after what it shows, with the sequence taken from a
+    ``rpe_<NN>.png`` file name.
     """
     gt = _check_poses("gt", gt)
     rel = relative_se3(gt[:-1], gt[1:])
@@ -129,8 +136,102 @@ def plot_rpe_over_time(
         extra = twin.get_legend_handles_labels()
         ax.legend(handles[0] + extra[0], handles[1] + extra[1], loc="upper right", fontsize="small")
     ax_r.set_xlabel("time (s)")
-    if title:
-        fig.suptitle(title)
+    fig.suptitle(title or _rpe_title(path, dof))
+    _save(fig, path)
+    return fig
+
+
+def _rpe_title(path: PathLike | None, dof: int) -> str:
+    what = f"Relative pose error per frame pair ({dof}-DoF) and ground-truth velocity"
+    match = re.fullmatch(r"rpe_(.+)\.png", Path(path).name) if path is not None else None
+    return f"Sequence {match.group(1)}: {what}" if match else what
+
+
+_SEGMENT_KEYS = ("t_rel", "r_rel")
+
+
+def segment_distributions(
+    gt: Mapping[str, np.ndarray],
+    trajectories: Mapping[str, Mapping[str, np.ndarray]],
+    dof: int = 3,
+    lengths: tuple[float, ...] = SEGMENT_LENGTHS,
+    step: int = 10,
+) -> dict[str, dict[tuple[str, str], np.ndarray]]:
+    """Per-segment KITTI errors of every method on every sequence, in the units of metrics.json.
+
+    ``{"t_rel": {(seq, method): (S,) %}, "r_rel": {(seq, method): (S,) deg/100 m}}`` over the
+    devkit's segments (:func:`egofusion.metrics.odometry.segment_errors`, lengths 100..800 m,
+    a start every ``step`` frames); the mean of each array is that sequence's ``t_rel`` /
+    ``r_rel``. A sequence shorter than 100 m gives empty arrays.
+    """
+    out: dict[str, dict[tuple[str, str], np.ndarray]] = {k: {} for k in _SEGMENT_KEYS}
+    for method, per_seq in trajectories.items():
+        for seq, pred in per_seq.items():
+            segs = segment_errors(gt[seq], pred, lengths=lengths, step=step, dof=dof)
+            out["t_rel"][(seq, method)] = 100.0 * np.array([s.t_err for s in segs], dtype=float)
+            out["r_rel"][(seq, method)] = 100.0 * np.degrees(
+                np.array([s.r_err for s in segs], dtype=float)
+            )
+    return out
+
+
+def plot_segment_boxplots(
+    gt: Mapping[str, np.ndarray],
+    trajectories: Mapping[str, Mapping[str, np.ndarray]],
+    path: PathLike | None = None,
+    dof: int = 3,
+) -> Figure:
+    """Fig. 4.6: box plots of the per-segment t_rel and r_rel, per sequence and method.
+
+    One panel per metric; sequences along x, one box per method (colour) within a sequence. A
+    box is the distribution over the devkit's segments (100..800 m, one every 10 frames), its
+    triangle the mean, which is the sequence's value in metrics.json. ``gt`` is ``{seq:
+    (N, 4, 4)}``, ``trajectories`` ``{method: {seq: (N, 4, 4)}}`` as the runner holds them.
+    """
+    dists = segment_distributions(gt, trajectories, dof=dof)
+    methods = list(trajectories)
+    seqs = sorted({seq for per_seq in trajectories.values() for seq in per_seq})
+    width = max(6.0, 1.0 + 0.55 * len(seqs) * (len(methods) + 1))
+    fig = _new_figure((width, 7.5))
+    axes = fig.subplots(len(_SEGMENT_KEYS), 1)
+    slot = len(methods) + 1  # one empty slot between sequences
+    for ax, key in zip(axes, _SEGMENT_KEYS, strict=True):
+        for j, method in enumerate(methods):
+            colour = f"C{j % 10}"
+            data, pos = [], []
+            for i, seq in enumerate(seqs):
+                values = dists[key].get((seq, method), np.zeros(0))
+                if values.size:
+                    data.append(values)
+                    pos.append(i * slot + j)
+            if not data:
+                continue
+            parts = ax.boxplot(
+                data, positions=pos, widths=0.7, patch_artist=True, showmeans=True,
+                flierprops={"marker": ".", "markersize": 3, "markeredgecolor": colour},
+                meanprops={"marker": "^", "markerfacecolor": "white", "markeredgecolor": "black"},
+                medianprops={"color": "black"}, manage_ticks=False,
+            )  # fmt: skip
+            for box in parts["boxes"]:
+                box.set(facecolor=colour, alpha=0.6, gid=f"segments:{method}")
+            ax.plot([], [], "s", color=colour, alpha=0.6, label=method)  # legend entry
+        empty = {
+            s for s in seqs if not any(dists[key].get((s, m), np.zeros(0)).size for m in methods)
+        }
+        ax.set_xticks(
+            [i * slot + (len(methods) - 1) / 2 for i in range(len(seqs))],
+            [f"{s}\n(no 100 m segment)" if s in empty else s for s in seqs],
+        )
+        ax.set_xlim(-1, len(seqs) * slot - 1)
+        ax.set_ylabel(f"{key} ({METRIC_UNITS[key]}) per segment")
+        ax.grid(True, axis="y", alpha=0.3)
+        ax.legend(loc="upper right", fontsize="small")
+    axes[-1].set_xlabel("sequence")
+    fig.suptitle(
+        f"Per-segment KITTI errors ({dof}-DoF)\nsegments of 100..800 m, one every 10 frames; "
+        "triangle: the mean, as in metrics.json",
+        fontsize="medium",
+    )
     _save(fig, path)
     return fig
 
@@ -139,13 +240,21 @@ def plot_metric_boxplots(
     metrics: Mapping[str, Mapping[str, Mapping[str, float]]],
     path: PathLike | None = None,
     keys: tuple[str, ...] = ("t_rel", "r_rel"),
+    *,
+    gt: Mapping[str, np.ndarray] | None = None,
+    trajectories: Mapping[str, Mapping[str, np.ndarray]] | None = None,
+    dof: int = 3,
 ) -> Figure:
-    """Box plots of ``t_rel`` and ``r_rel`` across sequences, one box per method (Fig. 4.6).
+    """Fig. 4.6. With ``gt`` and ``trajectories``: :func:`plot_segment_boxplots`, the
+    distribution over the devkit's segments per sequence and method.
 
-    ``metrics`` is the ``metrics.json`` layout ``{method: {seq: {metric: value}, "mean": ...}}``;
-    the ``"mean"`` entry and NaN values are left out.
+    Without them only ``metrics`` (the ``metrics.json`` layout ``{method: {seq: {metric:
+    value}, "mean": ...}}``) is known: one box per method over its per-sequence values, with the
+    values drawn on top; the ``"mean"`` entry and NaN values are left out.
     """
-    labels = {"t_rel": "t_rel (%)", "r_rel": "r_rel (deg/100 m)"}
+    if gt is not None and trajectories is not None:
+        return plot_segment_boxplots(gt, trajectories, path, dof=dof)
+    labels = {k: f"{k} ({METRIC_UNITS[k]})" for k in METRIC_UNITS}
     methods = list(metrics)
     fig = _new_figure((4.0 * len(keys), 4.5))
     axes = np.atleast_1d(fig.subplots(1, len(keys)))
@@ -167,6 +276,7 @@ def plot_metric_boxplots(
         ax.set_ylabel(labels.get(key, key))
         ax.grid(True, axis="y", alpha=0.3)
         ax.tick_params(axis="x", labelrotation=20)
+    fig.suptitle("Per-sequence values across the test sequences", fontsize="medium")
     _save(fig, path)
     return fig
 
