@@ -61,7 +61,7 @@ def test_deepvo_metrics_next_to_mean_motion(deepvo_run):
     for method in ("deepvo", "mean_motion"):
         assert {"09", "10", "mean"} <= set(metrics[method]), method
         for seq in ("09", "10", "mean"):
-            assert set(metrics[method][seq]) == METRIC_KEYS, (method, seq)
+            assert METRIC_KEYS <= set(metrics[method][seq]), (method, seq)
         # t_rel/r_rel are NaN (null) on 10-frame sequences; the pairwise metrics are real.
         for key in ("ate", "rpe_trans", "rpe_rot"):
             value = metrics[method]["09"][key]

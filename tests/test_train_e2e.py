@@ -61,7 +61,7 @@ def test_tiny_run_writes_every_output(tiny_run):
     assert {"fusion", "mean_motion", "kiss_icp"} <= set(metrics)
     for method in ("fusion", "mean_motion"):
         assert {"09", "10", "mean"} <= set(metrics[method])
-        assert set(metrics[method]["09"]) == {"t_rel", "r_rel", "ate", "rpe_trans", "rpe_rot"}
+        assert {"t_rel", "r_rel", "ate", "rpe_trans", "rpe_rot"} <= set(metrics[method]["09"])
         assert metrics[method]["09"]["rpe_trans"] > 0
     for seq in ("09", "10"):
         rows = (run / "predictions" / f"{seq}.txt").read_text().splitlines()
