@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from egofusion.data.cache import PrepConfig, build_caches, load_cache
-from egofusion.data.datamodule import EgoMotionDataModule, split_frames
+from egofusion.data.datamodule import EgoMotionDataModule, split_blocks, split_frames
 from egofusion.data.datasets import (
     IMAGENET_MEAN,
     IMAGENET_STD,
@@ -76,6 +76,33 @@ def test_split_frames_fractions_and_determinism():
     tr, va = split_frames(100, 0.2, seed=0, chunk=5)
     assert len(va) == 20 and all(len({t // 5 for t in va if t // 5 == b}) <= 1 for b in range(20))
     assert {t // 5 for t in va}.isdisjoint({t // 5 for t in tr})
+
+
+def test_split_blocks_contiguous_guarded_and_seeded():
+    n = 119  # pairs of a 120-frame sequence (default preset)
+    tr, va = split_blocks(n, 0.15, seed=3)
+    assert len(va) == 18 and set(tr).isdisjoint(va)
+    assert np.all(np.diff(tr) > 0) and np.all(np.diff(va) > 0)
+    runs = np.split(va, np.flatnonzero(np.diff(va) > 1) + 1)
+    assert 1 < len(runs) <= 3  # a few contiguous blocks ...
+    assert max(va) - min(va) > n // 2  # ... spread over the sequence
+    # No training pair reads a validation frame: pair t reads frames t and t+1.
+    val_frames = {f for t in va for f in (t, t + 1)}
+    assert not val_frames & {f for t in tr for f in (t, t + 1)}
+    # Only the guard pairs next to a block are dropped.
+    assert n - len(tr) - len(va) <= 2 * len(runs)
+    np.testing.assert_array_equal(va, split_blocks(n, 0.15, seed=3)[1])
+    assert not np.array_equal(va, split_blocks(n, 0.15, seed=4)[1])
+    # Windows: every block holds at least one whole window.
+    tr5, va5 = split_blocks(n, 0.15, seed=0, window=5)
+    runs5 = np.split(va5, np.flatnonzero(np.diff(va5) > 1) + 1)
+    assert all(len(r) >= 5 for r in runs5)
+    assert len(split_blocks(8, 0.15, 0)[1]) == 1  # short sequences still get validation
+    assert len(split_blocks(8, 0.15, 0, window=5)[1]) == 5
+    tr0, va0 = split_blocks(9, 0.0, 0)
+    assert len(va0) == 0 and list(tr0) == list(range(9))
+    with pytest.raises(ValueError, match="data.val_fraction"):
+        split_blocks(9, 1.5, 0)
 
 
 # --------------------------------------------------------------------------- normalisation
@@ -241,7 +268,10 @@ def test_datamodule_kitti_end_to_end(root, tmp_path):
     dm.setup("fit")
     assert dm.train_sequences == ["00", "01"] and dm.test_sequences == ["09", "10"]
     n_train_pairs = 11 + 8
-    assert len(dm.splits["train"]) + len(dm.splits["val"]) == n_train_pairs
+    used = len(dm.splits["train"]) + len(dm.splits["val"])
+    # Blocks: one validation block per short sequence, at most 2 guard pairs dropped around it.
+    assert n_train_pairs - 2 * 2 <= used < n_train_pairs
+    assert dm.shared_raw_frames() == set()
     assert len(dm.val_dataset) >= 2 and not dm.val_dataset.augment and dm.train_dataset.augment
     assert set(dm.splits["train"]).isdisjoint(dm.splits["val"])
 
@@ -342,7 +372,8 @@ def test_datamodule_max_frames_per_sequence(root, tmp_path):
     dm = _dm(root, tmp_path, max_frames_per_sequence=5, modalities=["flow"])
     dm.setup()
     assert dm.test_poses("09").shape == (5, 4, 4)
-    assert len(dm.splits["train"]) + len(dm.splits["val"]) == 2 * 4
+    assert 2 * 4 - 2 * 2 <= len(dm.splits["train"]) + len(dm.splits["val"]) < 2 * 4
+    assert dm.frames_used("09") == 5 and dm.frames_used("00") == 5
     assert _seen(dm.test_dataloader()) == [(s, t) for s in ("09", "10") for t in range(4)]
     assert all(e.n_frames == 5 and not e.has_depth for e in dm.entries.values())
 
@@ -353,3 +384,134 @@ def test_sequence_ids_from_the_command_line_are_two_digits():
     dm = EgoMotionDataModule(train_sequences=[0, "04"], test_sequences=[9, 10, "10b"])
     assert dm.train_sequences_requested == ["00", "04"]
     assert dm.test_sequences_requested == ["09", "10", "10b"]
+
+
+# --------------------------------------------------------------------------- leakage
+
+
+@pytest.fixture(scope="module")
+def long_root(tmp_path_factory):
+    root = tmp_path_factory.mktemp("long")
+    for i, s in enumerate(("00", "01", "09")):
+        write_kitti_sequence(root, s, n_frames=60, size=(64, 32), seed=10 + i, with_velodyne=False)
+    return root
+
+
+@pytest.mark.parametrize("window", [1, 5])
+def test_blocks_share_no_raw_frame_between_train_and_val(long_root, tmp_path, window):
+    kw = dict(modalities=["rgb"], test_sequences=["09"], window=window)
+    dm = _dm(long_root, tmp_path, **kw)
+    dm.setup("fit")
+    assert dm.val_split == "blocks" and len(dm.val_dataset) > 0 and len(dm.train_dataset) > 0
+    assert dm.shared_raw_frames() == set()
+    # Held out: about val_fraction of the pairs of each sequence.
+    for s in ("00", "01"):
+        n_val = sum(1 for ss, _ in dm.splits["val"] if ss == s)
+        assert n_val == max(round(0.15 * 59), window)
+    # The dissertation's random protocol does share frames: the check above can fail.
+    old = _dm(long_root, tmp_path, val_split="random", **kw)
+    old.setup("fit")
+    assert len(old.shared_raw_frames()) > 0
+
+
+def test_rgb_only_reads_the_frame_pair(long_root, tmp_path):
+    dm = _dm(long_root, tmp_path, modalities=["rgb"], test_sequences=["09"])
+    assert dm.pair_rgb  # implied: RGB alone has no motion signal
+    b = next(iter(dm.train_dataloader()))
+    assert b["rgb"].shape == b["rgb_next"].shape == (4, 3, 32, 64)
+    assert not _dm(long_root, tmp_path, modalities=["rgb", "flow"]).pair_rgb
+    assert dm.checkpoint_metadata()["pair_rgb"] is True
+
+
+def test_window_without_samples_is_a_clear_error(root, tmp_path):
+    dm = _dm(root, tmp_path, window=5, max_frames_per_sequence=6, modalities=["rgb"])
+    with pytest.raises(ValueError, match="fusion.window") as err:
+        dm.setup("fit")
+    msg = str(err.value)
+    assert "data.val_fraction" in msg and "00 (6)" in msg and "01 (6)" in msg
+
+
+# --------------------------------------------------------------------------- injection
+
+
+def test_constructor_takes_preprocessing_and_degradation(root, tmp_path):
+    from egofusion.data.degradation import Degradation
+
+    deg = Degradation("noise", 0.05, seed=1)
+    dm = _dm(root, tmp_path, test_degradation=deg, raft_weights="w.pth", image_scale=0.5)
+    assert dm.prep_config.raft_weights == "w.pth" and dm.prep_config.image_scale == 0.5
+    assert dm.prep_config.degradation is None and dm.test_prep_config.degradation == deg
+    # What Hydra makes of a dataclass passed to instantiate: a plain mapping.
+    same = _dm(root, tmp_path, test_degradation={"kind": "noise", "strength": 0.05, "seed": 1})
+    assert same.test_degradation == deg
+
+
+def test_injected_statistics_skip_training_and_predict_without_poses(root, tmp_path):
+    trained = _dm(root, tmp_path / "a", test_sequences=["09", "10"])
+    trained.setup()
+    meta = trained.checkpoint_metadata()
+    assert meta["norm_stats"] == trained.norm_stats and meta["window"] == 1
+    assert meta["prep_config"]["flow_method"] == "dis" and meta["image_size"] == [W, H]
+    assert meta["modalities"] == ["rgb", "flow", "depth"] and len(meta["train_target_mean"]) == 3
+
+    # Another root: 09 as before, 11 without poses, and a training sequence that cannot open.
+    other = tmp_path / "other"
+    write_kitti_sequence(
+        other, "09", n_frames=7, size=SIZE, scale=SCALE, seed=2, motion=(3.0, 0.02)
+    )
+    write_kitti_sequence(other, "11", n_frames=6, size=SIZE, scale=SCALE, seed=5, with_poses=False)
+    (other / "sequences" / "00").mkdir()  # no images, no calibration: opening it fails
+    kw = meta["datamodule_kwargs"]
+    dm = _dm(other, tmp_path / "b", train_sequences=["00"], test_sequences=["09", "11"], **kw)
+    dm.prepare_data()
+    dm.setup("test")
+    assert "00" not in dm.entries and not dm.splits.get("train")
+    assert dm.has_ground_truth("09") and not dm.has_ground_truth("11")
+    assert dm.test_poses("11") is None and dm.test_poses("09").shape == (7, 4, 4)
+    seen = _seen(dm.test_dataloader())
+    assert seen == [("09", t) for t in range(6)] + [("11", t) for t in range(5)]
+    b11 = next(iter(dm.sequence_dataloader("11")))
+    assert torch.isnan(b11["target"]).all() and torch.isfinite(b11["flow"]).all()
+    # Same inputs as in training: the statistics came from the checkpoint, not from 00.
+    a, b = next(iter(trained.sequence_dataloader("09"))), next(iter(dm.sequence_dataloader("09")))
+    for m in ("rgb", "flow", "depth", "target"):
+        torch.testing.assert_close(a[m], b[m])
+    np.testing.assert_allclose(dm.train_target_mean, trained.train_target_mean)
+    assert dm.checkpoint_metadata()["norm_stats"] == meta["norm_stats"]
+
+
+def test_training_sequence_without_poses_names_the_fix(tmp_path):
+    root = tmp_path / "r"
+    write_kitti_sequence(root, "11", n_frames=6, size=SIZE, scale=SCALE, with_poses=False)
+    write_kitti_sequence(root, "09", n_frames=6, size=SIZE, scale=SCALE)
+    dm = _dm(root, tmp_path, train_sequences=["11"], test_sequences=["09"])
+    with pytest.raises(ValueError, match="data.test_sequences") as err:
+        dm.prepare_data()
+    assert "require_poses" not in str(err.value) and "11" in str(err.value)
+
+
+# --------------------------------------------------------------------------- early validation
+
+
+def test_bad_options_fail_in_the_constructor(root, tmp_path):
+    with pytest.raises(ValueError, match=r"data\.val_fraction=1\.5"):
+        _dm(root, tmp_path, val_fraction=1.5)
+    with pytest.raises(ValueError, match=r"data\.preset='huge'"):
+        EgoMotionDataModule(source="synthetic", preset="huge", cache_dir=str(tmp_path))
+    with pytest.raises(ValueError, match=r"data\.root is not set"):
+        EgoMotionDataModule(source="kitti", root=None)
+    with pytest.raises(FileNotFoundError, match=r"data\.root=.*not found"):
+        _dm(tmp_path / "nowhere", tmp_path)
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(FileNotFoundError, match=r"data\.root=.*no sequences/"):
+        _dm(tmp_path / "empty", tmp_path)
+    (tmp_path / "empty" / "sequences").mkdir()
+    with pytest.raises(FileNotFoundError, match="no sequence folder"):
+        _dm(tmp_path / "empty", tmp_path)
+    with pytest.raises(FileNotFoundError, match="parent") as err:
+        _dm(root / "sequences", tmp_path)
+    assert str(root) in str(err.value)
+    with pytest.raises(ValueError, match="09.*both data.train_sequences and data.test_sequences"):
+        _dm(root, tmp_path, train_sequences=["00", "09"], test_sequences=[9, 10])
+    with pytest.raises(ValueError, match="data.val_split"):
+        _dm(root, tmp_path, val_split="chunks")

@@ -8,7 +8,9 @@ A sample is the dict fixed in docs/CONTRACTS.md::
     (+ "rgb_next": (3, h, w) float32 when pair_rgb)
 
 with only the requested modalities present. Sample ``t`` of a sequence is the pair t -> t+1:
-RGB and depth of frame t, flow t -> t+1, the target from t to t+1.
+RGB and depth of frame t, flow t -> t+1, the target from t to t+1. A sequence cached without
+ground truth (KITTI 11-21 ship no ``poses/NN.txt``) gives ``target`` = NaN ``(3,)``: it can be
+predicted, never trained or scored on.
 
 Normalisation (dissertation §3.2), all statistics from the training split only
 (:func:`compute_norm_stats` on the training indices):
@@ -30,13 +32,14 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, fields
 from typing import Any, Literal
 
 import numpy as np
 import torch
 from torch.utils.data import Dataset
 
+from egofusion.constants import MODALITIES
 from egofusion.data.cache import CacheEntry
 
 __all__ = [
@@ -47,9 +50,9 @@ __all__ = [
     "compute_norm_stats",
     "FrameDataset",
     "SequenceWindowDataset",
+    "raw_frames",
 ]
 
-MODALITIES = ("rgb", "flow", "depth")
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
 DEFAULT_JITTER = {"brightness": 0.2, "contrast": 0.2, "saturation": 0.2}
@@ -83,6 +86,26 @@ class NormStats:
         d = asdict(self)
         d["depth_invalid_value"] = self.depth_invalid_value
         return d
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> NormStats:
+        """Inverse of :meth:`as_dict` (as stored in a checkpoint); derived keys are ignored.
+
+        Raises ValueError naming the missing or unknown keys, so a checkpoint written by
+        another version fails here instead of normalising with defaults.
+        """
+        names = {f.name for f in fields(cls)}
+        given = set(d) - {"depth_invalid_value"}
+        if given != names:
+            raise ValueError(
+                f"normalisation statistics: missing keys {sorted(names - given)}, unknown keys "
+                f"{sorted(given - names)} (expected NormStats.as_dict() of egofusion)"
+            )
+        kw = {
+            k: tuple(float(x) for x in d[k]) if isinstance(d[k], (list, tuple)) else float(d[k])
+            for k in names
+        }
+        return cls(**kw)
 
     @property
     def flow_affine(self) -> tuple[np.ndarray, np.ndarray]:
@@ -304,7 +327,10 @@ class FrameDataset(Dataset):
             if self.depth_invalid == "zero":
                 z = torch.where(d > 0, z, torch.zeros_like(z))
             out["depth"] = z
-        out["target"] = torch.from_numpy(np.asarray(e.targets[t], dtype=np.float32))
+        if e.targets is None:  # no ground truth for this sequence
+            out["target"] = torch.full((3,), float("nan"))
+        else:
+            out["target"] = torch.from_numpy(np.asarray(e.targets[t], dtype=np.float32))
         out["sequence"] = seq
         out["frame"] = t
         return out
@@ -367,3 +393,18 @@ class SequenceWindowDataset(Dataset):
             else:
                 out[key] = v
         return out
+
+
+def raw_frames(dataset: FrameDataset | SequenceWindowDataset) -> set[Index]:
+    """Every raw frame ``(sequence, frame)`` that some item of ``dataset`` reads.
+
+    Sample ``t`` reads frames t and t+1 (RGB of t and, for flow and the target, t+1); a window
+    reads all frames of its samples. The data module uses it to prove that no frame is shared
+    between training and validation.
+    """
+    if isinstance(dataset, SequenceWindowDataset):
+        indices = dataset.frame_dataset.indices
+        samples = [indices[k] for w in dataset.windows for k in w]
+    else:
+        samples = dataset.indices
+    return {(s, f) for s, t in samples for f in (t, t + 1)}
