@@ -40,3 +40,28 @@ def test_frame_range(tmp_path, frame):
     write_kitti_sequence(tmp_path, "00", n_frames=3)
     with pytest.raises(ValueError, match="out of range"):
         make_figure(tmp_path, "00", frame, tmp_path / "x.png")
+
+
+def test_flow_wheel_is_the_key_of_flow_to_rgb():
+    from egofusion.data.figure import flow_wheel
+
+    wheel = flow_wheel(51)
+    c = 25
+    assert wheel.shape == (51, 51, 3) and wheel.dtype == np.uint8
+    assert (wheel[c, c] == 255).all() and (wheel[0, 0] == 255).all()  # zero flow; outside
+    # the rim shows the colour of the largest flow in its direction (u right, v down)
+    for (row, col), flow in (((c, 50), (1.0, 0.0)), ((50, c), (0.0, 1.0)), ((c, 0), (-1.0, 0.0))):
+        ref = flow_to_rgb(np.array([[flow, (0.0, 0.0)]], np.float32))[0, 0]
+        np.testing.assert_allclose(wheel[row, col].astype(int), ref.astype(int), atol=2)
+    assert not np.array_equal(wheel[c, 50], wheel[50, c])
+
+
+def test_flow_panel_carries_the_colour_wheel_key():
+    from matplotlib.figure import Figure
+
+    from egofusion.data.figure import _flow_key
+
+    ax = Figure().add_subplot()
+    _flow_key(ax, 12.3)
+    (key,) = [child for child in ax.child_axes if child.get_gid() == "flow_key"]
+    assert "12.3 px" in key.get_xlabel() and key.images

@@ -2,7 +2,7 @@
 
 Three stacked panels for frame t of any sequence in the KITTI layout (real or synthetic):
 (a) the RGB image, (b) optical flow t -> t+1 in the Middlebury colour wheel
-(``torchvision.utils.flow_to_image``), (c) the LiDAR scan projected onto the image, coloured by
+(``torchvision.utils.flow_to_image``) with the wheel drawn as its key, (c) the LiDAR scan projected onto the image, coloured by
 depth with a colour bar. A sequence without ``velodyne/`` (KITTI's 03) says so in panel (c).
 
 CLI: ``egofusion-figure --root DIR --sequence NN --frame I [--out fig.png] [--flow dis|farneback]``.
@@ -21,7 +21,7 @@ from egofusion.data.depth import project_points
 from egofusion.data.flow import FLOW_METHODS, FlowWeightsMissing, compute_flow
 from egofusion.data.kitti import KittiFormatError, KittiSequence, open_sequence
 
-__all__ = ["make_figure", "flow_to_rgb", "main"]
+__all__ = ["make_figure", "flow_to_rgb", "flow_wheel", "main"]
 
 
 def flow_to_rgb(flow: np.ndarray) -> np.ndarray:
@@ -31,6 +31,42 @@ def flow_to_rgb(flow: np.ndarray) -> np.ndarray:
 
     t = torch.from_numpy(np.ascontiguousarray(flow, dtype=np.float32)).permute(2, 0, 1)
     return flow_to_image(t).permute(1, 2, 0).numpy()
+
+
+def flow_wheel(size: int = 101) -> np.ndarray:
+    """The colour key of :func:`flow_to_rgb`: ``(size, size, 3)`` uint8, white outside the disc.
+
+    The pixel at column c, row r shows the colour of a flow ``(c - centre, r - centre)`` in image
+    coordinates (u right, v down, as ``imshow`` draws the flow panel); the rim is the largest
+    flow, since ``flow_to_image`` scales by the maximum magnitude of its input.
+    """
+    c = (size - 1) / 2.0
+    v, u = np.mgrid[0:size, 0:size].astype(np.float32) - c
+    inside = np.hypot(u, v) <= c
+    flow = np.stack([u, v], axis=-1) * inside[..., None]  # rim pixels set the scale
+    rgb = flow_to_rgb(flow)
+    rgb[~inside] = 255
+    return rgb
+
+
+def _flow_key(ax, max_px: float) -> None:
+    """The colour wheel in the flow panel's right edge, with its scale below it."""
+    key = ax.inset_axes((0.88, 0.27, 0.11, 0.70))  # axes fraction; the image is wide
+    key.imshow(flow_wheel())
+    key.set_aspect("equal")
+    key.set_xticks([])
+    key.set_yticks([])
+    for spine in key.spines.values():
+        spine.set_visible(False)
+    arrow = {"arrowstyle": "->", "lw": 0.8, "color": "black"}
+    for tip, label, at in (((0.97, 0.5), "u", (0.9, 0.6)), ((0.5, 0.03), "v", (0.58, 0.1))):
+        key.annotate("", xy=tip, xytext=(0.5, 0.5), xycoords="axes fraction", arrowprops=arrow)
+        key.text(*at, label, transform=key.transAxes, fontsize=6, ha="center", va="center")
+    key.set_xlabel(
+        f"hue: direction\nrim: {max_px:.1f} px", fontsize=6, labelpad=1,
+        bbox={"facecolor": "white", "alpha": 0.8, "edgecolor": "none", "pad": 1},
+    )  # fmt: skip
+    key.set_gid("flow_key")
 
 
 def _lidar_panel(ax, fig, seq: KittiSequence, frame: int, rgb: np.ndarray) -> None:
@@ -100,6 +136,7 @@ def make_figure(
     axes[1].imshow(flow_to_rgb(flow))
     label = f"{flow_method} {preset}" if flow_method == "dis" else flow_method
     axes[1].set_title(f"(b) optical flow t -> t+1 ({label}; max {mag.max():.1f} px)")
+    _flow_key(axes[1], float(mag.max()))
     _lidar_panel(axes[2], fig, seq, frame, rgb)
     axes[2].set_title("(c) LiDAR depth projected onto the image")
     for ax in axes:
