@@ -3,6 +3,8 @@
 (a) a LiDAR point projected with P2 @ Tr lands where the camera ray hits the same surface;
 (b) on static points, flow predicted from LiDAR depth and the ground-truth relative pose matches
 OpenCV DIS flow between the rendered images (default preset scale).
+Both run on perfect sensors (``sensor_noise="none"``, exact tolerances) and on the default KITTI
+sensor models with tolerances derived from the noise (stated in each test).
 """
 
 from __future__ import annotations
@@ -36,8 +38,9 @@ def tiny_seq():
     return build_sequence("00", "tiny", seed=0)
 
 
-def test_lidar_points_land_on_camera_surface(tiny_seq, tmp_path):
-    world = tiny_seq
+def _depth_agreement(world, tol: float) -> list[float]:
+    """Per frame, the share of static in-image LiDAR points whose depth agrees with the camera
+    ray through their projection within ``tol`` (relative)."""
     fractions = []
     for i in (0, 5, 9):
         scan, dyn = world.renderer.render_lidar(i)
@@ -47,9 +50,30 @@ def test_lidar_points_land_on_camera_surface(tiny_seq, tmp_path):
         depth, cam_dyn = world.renderer.cast_camera_depth(i, uv[keep])
         static = ~cam_dyn
         rel = np.abs(depth[static] - z[keep][static]) / z[keep][static]
-        fractions.append(float(np.mean(rel < 0.01)))
-    print(f"LiDAR/camera depth agreement within 1 %: {fractions}")
+        fractions.append(float(np.mean(rel < tol)))
+    return fractions
+
+
+def test_lidar_points_land_on_camera_surface_exact():
+    """Perfect sensors: 95 % of the points within 1 % (the rest: pixel-edge silhouettes)."""
+    fractions = _depth_agreement(build_sequence("00", "tiny", seed=0, sensor_noise="none"), 0.01)
+    print(f"perfect sensors, depth agreement within 1 %: {fractions}")
     assert min(fractions) > 0.95
+
+
+def test_lidar_points_land_on_camera_surface_noisy(tiny_seq):
+    """KITTI sensors: 85 % of the points within 5 %. Why 5 %: the beams point up to
+    0.205 + 3 * 0.05 deg = 6.2 mrad off their reported elevation (sensors.py), and a road
+    return 6-12 m ahead meets the road at 8-16 deg, so its reported point sits
+    r * 6.2e-3 / tan(g) = 2-4.4 % of the range off the camera's surface along the ray; 3 sigma
+    of range noise (6 cm) adds 0.5-1 %. Measured: 92 % within 5 %, median 1.8 %; with the
+    global 0.205 deg bias removed 99 % are within 5 %, so the bias, as on real KITTI scans,
+    is what a depth input from raw scans carries."""
+    fractions = _depth_agreement(tiny_seq, 0.05)
+    print(f"KITTI sensors, depth agreement within 5 %: {fractions}")
+    assert min(fractions) > 0.85
+    exact = _depth_agreement(tiny_seq, 0.01)
+    assert max(exact) < 0.8, "no sign of the LiDAR calibration offsets"
 
 
 def test_scan_on_disk_matches_renderer(tiny_seq, tmp_path):
@@ -59,8 +83,15 @@ def test_scan_on_disk_matches_renderer(tiny_seq, tmp_path):
     np.testing.assert_array_equal(disk, scan)
 
 
-def test_lidar_flow_matches_dis_flow():
-    world = build_sequence("00", "default", seed=0)
+@pytest.mark.parametrize("noise", ["none", "kitti"])
+def test_lidar_flow_matches_dis_flow(noise):
+    """Median end-point error <= 1 px for both sensors. With the KITTI models the same bound
+    holds: the beams' angular offsets (<= 6.2 mrad, f * 6.2e-3 = 0.56 px at the default scale)
+    shift the predicted start and end point of a flow vector alike and cancel in their
+    difference, the range noise (2 cm at >= 5 m) moves it by < 0.02 px, and the image noise of
+    a 1/8-scale image (0.2-0.8 DN, sensors.py) is far below DIS's patch contrast. Measured:
+    0.57 / 0.43 px (none), 0.60 / 0.41 px (kitti)."""
+    world = build_sequence("00", "default", seed=0, sensor_noise=noise)
     r, calib = world.renderer, world.calib
     T = world.trajectory.T_w_cam0
     T_cam2_cam0 = np.eye(4)
@@ -85,7 +116,9 @@ def test_lidar_flow_matches_dis_flow():
         ok = _in_image(uvb, Xb[:, 2], world.image_size)
         # Visible in frame i+1 too (not occluded, not behind a moving car there).
         depth_b, dyn_b = r.cast_camera_depth(i + 1, uvb[ok])
-        vis = (np.abs(depth_b - Xb[ok, 2]) < 0.01 * Xb[ok, 2]) & ~dyn_b
+        # Visibility with the depth tolerance of the agreement tests (1 % exact, 5 % noisy).
+        vis_tol = 0.01 if noise == "none" else 0.05
+        vis = (np.abs(depth_b - Xb[ok, 2]) < vis_tol * Xb[ok, 2]) & ~dyn_b
         uva, uvb = uva[ok][vis], uvb[ok][vis]
         g1 = cv2.cvtColor(img1, cv2.COLOR_RGB2GRAY)
         g2 = cv2.cvtColor(img2, cv2.COLOR_RGB2GRAY)

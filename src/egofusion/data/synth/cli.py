@@ -1,6 +1,8 @@
 """``egofusion-synth``: generate a synthetic KITTI world from the command line.
 
-Example: ``egofusion-synth --preset default --out data/synthetic --seed 0 --sequences 00-10``.
+Example: ``egofusion-synth --preset default --out data/synthetic --seed 0 --sequences 00-10``;
+``--sensor-noise none`` writes today's perfect sensors (exact geometry), the default ``kitti``
+the HDL-64E and camera models of sensors.py.
 """
 
 from __future__ import annotations
@@ -10,6 +12,7 @@ import sys
 import time
 
 from egofusion.data.synth.presets import PRESETS
+from egofusion.data.synth.sensors import DEFAULT_SENSOR_NOISE, SENSOR_NOISE
 from egofusion.data.synth.world import generate_world, parse_sequences
 
 
@@ -23,15 +26,22 @@ def main(argv: list[str] | None = None) -> int:
     )
     ap.add_argument("--workers", type=int, default=None, help="processes (default: up to 2)")
     ap.add_argument("--no-progress", action="store_true", help="no progress bar")
+    ap.add_argument(
+        "--sensor-noise",
+        choices=list(SENSOR_NOISE),
+        default=DEFAULT_SENSOR_NOISE,
+        help="sensor models (default: %(default)s; 'none' = perfect sensors)",
+    )
     args = ap.parse_args(argv)
+    t0 = time.perf_counter()
     try:
         seqs = parse_sequences(args.sequences)
-    except ValueError as e:
-        ap.error(str(e))
-    t0 = time.perf_counter()
-    out = generate_world(
-        args.out, args.preset, args.seed, seqs, progress=not args.no_progress, workers=args.workers
-    )
+        out = generate_world(
+            args.out, args.preset, args.seed, seqs, progress=not args.no_progress,
+            workers=args.workers, sensor_noise=args.sensor_noise,
+        )  # fmt: skip
+    except (ValueError, KeyError) as e:
+        ap.error(str(e).strip("'\""))
     print(f"wrote {out} in {time.perf_counter() - t0:.1f} s")
     return 0
 

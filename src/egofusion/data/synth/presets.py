@@ -9,6 +9,8 @@ from __future__ import annotations
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 
+import numpy as np
+
 __all__ = ["SynthPreset", "PRESETS", "KITTI_FRAMES", "ALL_SEQUENCES", "get_preset"]
 
 #: Frame counts of the real KITTI odometry sequences 00-10 (REFERENCE.md, "Real KITTI motion").
@@ -43,16 +45,34 @@ class SynthPreset:
     texture_octaves: int = 4
 
     def n_frames(self, seq_id: str) -> int:
-        """Frame count of sequence ``seq_id`` (two digits)."""
+        """Frame count of sequence ``seq_id`` (two digits).
+
+        A sequence the preset does not list (``tiny`` lists five) gets the ``default`` preset's
+        count scaled by this preset's length ratio (the median over the sequences both list),
+        at least 2 frames; sequences without a KITTI motion profile (11-21: no ground truth)
+        raise a one-line ``KeyError`` naming the available ones.
+        """
         if callable(self.frames):
             return int(self.frames(seq_id))
-        try:
+        if seq_id in self.frames:
             return int(self.frames[seq_id])
-        except KeyError:
+        if seq_id not in KITTI_FRAMES:
             raise KeyError(
-                f"preset {self.name!r} has no frame count for sequence {seq_id}"
-            ) from None
+                f"preset {self.name!r}: no sequence {seq_id}; synthetic sequences are "
+                f"{ALL_SEQUENCES[0]}-{ALL_SEQUENCES[-1]} (KITTI's with ground truth)"
+            )
+        ref = _DEFAULT_FRAMES
+        shared = [s for s in self.frames if s in ref]
+        ratio = float(np.median([self.frames[s] / ref[s] for s in shared])) if shared else 1.0
+        return max(2, int(round(ref[seq_id] * ratio)))
 
+
+#: Frames of the ``default`` preset: 120 a sequence (60 for 03, which has no LiDAR), and 600 for
+#: the test sequences 09 and 10, so their paths (about 630 m and 460 m at KITTI's speeds) give
+#: the KITTI t_rel / r_rel over the 100-400 m segments (09 up to 600 m); issue 10 item 3.
+_DEFAULT_FRAMES: dict[str, int] = {
+    s: {"03": 60, "09": 600, "10": 600}.get(s, 120) for s in ALL_SEQUENCES
+}
 
 PRESETS: dict[str, SynthPreset] = {
     "tiny": SynthPreset(
@@ -66,7 +86,7 @@ PRESETS: dict[str, SynthPreset] = {
     "default": SynthPreset(
         name="default",
         scale=0.125,
-        frames={s: (60 if s == "03" else 120) for s in ALL_SEQUENCES},
+        frames=dict(_DEFAULT_FRAMES),
         sequences=ALL_SEQUENCES,
         lidar_azimuth=720,
         supersample=2,

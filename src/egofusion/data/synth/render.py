@@ -5,6 +5,9 @@ sequence) and the moving-car mesh of the frame (rebuilt per frame) are each cast
 hit wins. Camera pixels are shaded (solid textures, Lambert sun + ambient, hard shadows from a
 second cast towards the sun) and averaged over ss x ss sub-samples; LiDAR returns keep their
 range-limited points in the velodyne frame with a reflectance from the hit material.
+With a sensor model (sensors.py) the LiDAR beams fire along their miscalibrated directions from
+the pose of their firing time within the sweep, and the camera's radiance goes through
+vignetting, auto exposure, motion blur, shot/read noise and clipping before the 8-bit write.
 """
 
 from __future__ import annotations
@@ -17,9 +20,22 @@ from embreex import rtcore_scene
 from embreex.mesh_construction import TriangleMesh
 
 from egofusion.data.kitti import Calibration
-from egofusion.data.synth.rig import camera_rays, lidar_directions, pixel_rays
+from egofusion.data.synth import sensors as sn
+from egofusion.data.synth.rig import (
+    LIDAR_ELEVATION_DEG,
+    camera_rays,
+    lidar_beam_directions,
+    lidar_directions,
+    pixel_rays,
+)
 from egofusion.data.synth.scene import MovingCars, StaticScene
-from egofusion.data.synth.textures import FaceAttributes, road_coordinate_map, shade_points
+from egofusion.data.synth.textures import (
+    WINDOW_REFLECTANCE,
+    FaceAttributes,
+    Material,
+    road_coordinate_map,
+    shade_points,
+)
 
 __all__ = ["Hits", "FrameRender", "SequenceRenderer"]
 
@@ -113,6 +129,8 @@ class SequenceRenderer:
     """Renders frames of one sequence; poses are the trajectory's ``T_w_cam0 (N, 4, 4)``.
 
     ``calib`` fixes camera 2 (P2) and the LiDAR extrinsic (Tr); ``image_size`` is (W, H).
+    ``sensor_noise`` (None = perfect sensors) with ``seed`` and ``seq_id`` seeds the sensor
+    models' random streams (sensors.py).
     """
 
     def __init__(
@@ -131,6 +149,9 @@ class SequenceRenderer:
         shadows: bool = True,
         texture_octaves: int = 4,
         lidar_min_return: float = 0.0,
+        sensor_noise: sn.SensorNoise | None = None,
+        seed: int = 0,
+        seq_id: str = "00",
     ) -> None:
         self.scene = scene
         self.static = _Target(scene.mesh, scene.attrs)
@@ -148,6 +169,23 @@ class SequenceRenderer:
         self.shadows = shadows
         self.octaves = texture_octaves
         self._car_cache: tuple[int, _Target | None] | None = None
+        self.noise = sn.get_sensor_noise("none") if sensor_noise is None else sensor_noise
+        self.seed, self.seq_id = int(seed), f"{int(seq_id):02d}"
+        self.n_azimuth = int(lidar_azimuth)
+        if self.noise.lidar is not None:
+            d_el, d_az = sn.beam_calibration(self.noise.lidar, self.seed, len(LIDAR_ELEVATION_DEG))
+            self.lidar_true_dirs = lidar_beam_directions(self.n_azimuth, d_el, d_az)
+            self.sweep_tau = sn.sweep_offsets(self.n_azimuth)  # (n_az,) s from the stamp
+        if self.noise.camera is not None:
+            W, H = image_size
+            K2 = calib.P2
+            self.vignette = sn.vignetting_map(self.noise.camera, image_size, (K2[0, 2], K2[1, 2]))
+            self.ae_bias = sn.sequence_exposure_bias(
+                self.noise.camera, self.seed, self.seq_id, times
+            )
+            ss2 = self.ss * self.ss
+            d = self.cam_dirs.reshape(H, W, ss2, 3).mean(axis=2)
+            self.pixel_dirs = d / np.linalg.norm(d, axis=-1, keepdims=True)  # (H, W, 3) cam0
 
     # ----------------------------------------------------------------------------- casting
     def _cars_at(self, i: int) -> _Target | None:
@@ -239,13 +277,81 @@ class SequenceRenderer:
                 lam[np.flatnonzero(lit)[blocked]] = 0.0
             rgb[sel] = albedo * (light.ambient + lam[:, None] * light.sun_color)
         ss2 = self.ss * self.ss
-        img = rgb.reshape(H, W, ss2, 3).mean(axis=2)
-        img = np.clip(img, 0.0, 1.0) ** (1 / 1.15)  # mild gamma, like a camera response
         dyn = hits.dynamic.reshape(H, W, ss2).any(axis=2)
+        if self.noise.camera is not None:
+            rgb[~hits.hit] *= self.noise.camera.sky_radiance
+            img = self._camera_response(i, rgb.reshape(H, W, ss2, 3).mean(axis=2), hits)
+        else:
+            img = np.clip(rgb.reshape(H, W, ss2, 3).mean(axis=2), 0.0, 1.0)
+        img = img ** (1 / 1.15)  # mild gamma, like a camera response
         return (img * 255.0 + 0.5).astype(np.uint8), dyn
+
+    def _frame_twist(self, i: int, T_w_x: np.ndarray) -> np.ndarray:
+        """Velocity twist ``(6,)`` (m/s, rad/s; rho, omega) in the frame of sensor poses
+        ``T_w_x (N, 4, 4)`` at frame ``i``, from the step to the next frame (the last: previous)."""
+        n = len(T_w_x)
+        if n < 2:
+            return np.zeros(6)
+        j = i + 1 if i + 1 < n else i - 1
+        xi = sn.se3_log(np.linalg.inv(T_w_x[i]) @ T_w_x[j])
+        return xi / float(self.times[j] - self.times[i])
+
+    def _camera_response(self, i: int, radiance: np.ndarray, hits: Hits) -> np.ndarray:
+        """Linear image ``(H, W, 3)`` in 0..1 that camera 2 records of ``radiance`` at frame i."""
+        cam = self.noise.camera
+        if cam.vignetting > 0:
+            radiance = radiance * self.vignette[..., None]
+        exposure = sn.choose_exposure(cam, radiance, float(self.ae_bias[i]))
+        if cam.motion_blur:
+            radiance = self._motion_blur(i, radiance, hits, exposure.time_s)
+        rng = sn.camera_rng(self.seed, self.seq_id, i)
+        return sn.expose(cam, radiance, exposure, self.calib.scale, rng)
+
+    def _motion_blur(self, i: int, img: np.ndarray, hits: Hits, t_exp: float) -> np.ndarray:
+        """Average of the image over the exposure: each pixel is smeared along the image motion
+        of its surface point (depth from the cast, ego velocity from the poses) during ``t_exp``;
+        skipped where the smear stays under 0.2 px (the default scale at KITTI's <= 2 ms)."""
+        import cv2
+
+        W, H = self.image_size
+        T_c2 = self.T_w_cam0.copy()
+        T_c2[:, :3, 3] += T_c2[:, :3, :3] @ self.c2
+        xi = self._frame_twist(i, T_c2)
+        rho, om = xi[:3], xi[3:]
+        ss2 = self.ss * self.ss
+        z_ray = self.cam_dirs[:, 2]
+        with np.errstate(invalid="ignore"):
+            depth = (hits.dist * z_ray).reshape(H, W, ss2)
+            depth = np.where(np.isfinite(depth), depth, np.nan)
+            any_hit = np.isfinite(depth).any(axis=2)
+            z = np.full((H, W), np.nan)
+            z[any_hit] = np.nanmin(depth[any_hit], axis=1)  # nearest surface in the pixel
+        d = self.pixel_dirs
+        finite = np.isfinite(z)
+        P = np.where(finite[..., None], d * (np.where(finite, z, 1.0) / d[..., 2])[..., None], d)
+        # Point velocity in the camera frame: -(omega x P + rho), rho only for finite depth.
+        dP = -(np.cross(om, P) + finite[..., None] * rho) * t_exp
+        f = self.calib.P2[0, 0]
+        Q = P + dP
+        du = f * (Q[..., 0] / Q[..., 2] - P[..., 0] / P[..., 2])
+        dv = f * (Q[..., 1] / Q[..., 2] - P[..., 1] / P[..., 2])
+        smear = float(np.nanmax(np.hypot(du, dv)))
+        if not np.isfinite(smear) or smear < 0.2:
+            return img
+        k = int(min(9, np.ceil(smear) + 1))
+        u0, v0 = np.meshgrid(np.arange(W, dtype=np.float32), np.arange(H, dtype=np.float32))
+        du, dv = np.nan_to_num(du).astype(np.float32), np.nan_to_num(dv).astype(np.float32)
+        src = img.astype(np.float32)
+        acc = np.zeros_like(src)
+        for a in np.linspace(-0.5, 0.5, k).astype(np.float32):
+            acc += cv2.remap(src, u0 + a * du, v0 + a * dv, cv2.INTER_LINEAR,
+                             borderMode=cv2.BORDER_REPLICATE)  # fmt: skip
+        return acc.astype(np.float64) / k
 
     def render_lidar(self, i: int) -> tuple[np.ndarray, np.ndarray]:
         """``scan (M, 4)`` float32 (x, y, z, reflectance) in the velodyne frame, ``dynamic (M,)``."""
+        if self.noise.lidar is not None:
+            return self._render_lidar_noisy(i)
         T_w_velo = self.T_w_cam0[i] @ self.calib.T_cam0_velo
         dirs = self.lidar_dirs @ T_w_velo[:3, :3].T
         hits = self.cast(i, T_w_velo[:3, 3], dirs)
@@ -265,6 +371,58 @@ class SequenceRenderer:
         else:
             _, refl = self._material(i, hits, sel, need_rgb=False)
         xyz = self.lidar_dirs[sel] * hits.dist[sel, None]
+        scan = np.concatenate([xyz, refl[:, None]], axis=1).astype(np.float32)
+        return scan, hits.dynamic[sel]
+
+    def _render_lidar_noisy(self, i: int) -> tuple[np.ndarray, np.ndarray]:
+        """The HDL-64E model of sensors.py: each beam fires along its true (miscalibrated)
+        direction from the pose of its firing time; the scan reports the nominal direction
+        times a noisy range, compensated for the sweep's motion up to ``sweep_residual``."""
+        ln = self.noise.lidar
+        rng = sn.lidar_rng(self.seed, self.seq_id, i)
+        T_w_velo_all = self.T_w_cam0 @ self.calib.T_cam0_velo
+        T_w_velo = T_w_velo_all[i]
+        xi = self._frame_twist(i, T_w_velo_all)
+        M = sn.se3_exp(self.sweep_tau[:, None] * xi[None, :])  # (n_az, 4, 4) firing <- stamp
+        n_beams = len(self.lidar_dirs) // self.n_azimuth
+        T_w_fire = T_w_velo @ M  # (n_az, 4, 4)
+        col = np.tile(np.arange(self.n_azimuth), n_beams)  # ray -> azimuth column
+        origins = T_w_fire[col, :3, 3]
+        dirs = np.einsum("nij,nj->ni", T_w_fire[col, :3, :3], self.lidar_true_dirs)
+        hits = self.cast(i, origins, dirs)
+        sel = np.flatnonzero(hits.dist <= self.lidar_range)
+        u_detect = rng.random(len(self.lidar_dirs))
+        if self.lidar_min_return > 0 and sel.size:
+            cos_inc = np.abs(np.einsum("ij,ij->i", self._normals(i, hits, sel, dirs), dirs[sel]))
+            need = self.lidar_min_return * hits.dist[sel] ** 2
+            # Beams too weak even at reflectance 1 and 5 widths below the threshold: never seen.
+            maybe = cos_inc >= need * np.exp(-5.0 * ln.detection_width)
+            sel, cos_inc, need = sel[maybe], cos_inc[maybe], need[maybe]
+            _, refl = self._material(i, hits, sel, need_rgb=False)
+            p = sn.detection_probability(refl * cos_inc / need, 1.0, ln.detection_width)
+        else:
+            _, refl = self._material(i, hits, sel, need_rgb=False)
+            p = np.ones(len(sel))
+        if ln.glass_drop > 0 and sel.size:
+            glass = refl == WINDOW_REFLECTANCE
+            static = ~hits.dynamic[sel]
+            glass[static] |= self.static.attrs.material[hits.tri[sel[static]]] == Material.CAR_GLASS
+            cars = self._cars_at(i)
+            if cars is not None and (~static).any():
+                mat = cars.attrs.material[hits.tri[sel[~static]]]
+                glass[~static] |= mat == Material.CAR_GLASS
+            p = np.where(glass, p * (1.0 - ln.glass_drop), p)
+        ok = u_detect[sel] < p
+        sel, refl = sel[ok], refl[ok]
+        r = hits.dist[sel]
+        sigma = ln.range_sigma + ln.range_sigma_per_m * r
+        r = r + sigma * rng.standard_normal(len(sel))
+        p_fire = self.lidar_dirs[sel] * r[:, None]  # in the sensor frame at its firing time
+        Mk = M[col[sel]]
+        p_stamp = np.einsum("nij,nj->ni", Mk[:, :3, :3], p_fire) + Mk[:, :3, 3]
+        xyz = p_fire + (1.0 - ln.sweep_residual) * (p_stamp - p_fire)
+        if ln.reflectance_sigma > 0:
+            refl = np.clip(refl + ln.reflectance_sigma * rng.standard_normal(len(sel)), 0.0, 1.0)
         scan = np.concatenate([xyz, refl[:, None]], axis=1).astype(np.float32)
         return scan, hits.dynamic[sel]
 

@@ -18,6 +18,7 @@ __all__ = [
     "image_size_for",
     "camera_rays",
     "lidar_directions",
+    "lidar_beam_directions",
     "LIDAR_ELEVATION_DEG",
 ]
 
@@ -116,8 +117,19 @@ def camera2_centre(calib: Calibration) -> np.ndarray:
 
 def lidar_directions(n_azimuth: int) -> np.ndarray:
     """Unit beam directions ``(64 * n_azimuth, 3)`` in the velodyne frame (x fwd, y left, z up)."""
-    el = np.deg2rad(LIDAR_ELEVATION_DEG)[:, None]
-    az = (2.0 * np.pi * np.arange(n_azimuth) / n_azimuth)[None, :]
+    return lidar_beam_directions(n_azimuth)
+
+
+def lidar_beam_directions(
+    n_azimuth: int, d_elevation: np.ndarray | None = None, d_azimuth: np.ndarray | None = None
+) -> np.ndarray:
+    """Beam directions ``(64 * n_azimuth, 3)`` (beam-major) with per-beam offsets (rad, ``(64,)``)
+    added to the nominal elevations and azimuths: the true directions of a miscalibrated unit."""
+    n_b = len(LIDAR_ELEVATION_DEG)
+    d_el = np.zeros(n_b) if d_elevation is None else np.asarray(d_elevation, np.float64)
+    d_az = np.zeros(n_b) if d_azimuth is None else np.asarray(d_azimuth, np.float64)
+    el = (np.deg2rad(LIDAR_ELEVATION_DEG) + d_el)[:, None]
+    az = (2.0 * np.pi * np.arange(n_azimuth) / n_azimuth)[None, :] + d_az[:, None]
     d = np.stack(
         np.broadcast_arrays(np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)), axis=-1
     )

@@ -212,6 +212,12 @@ def shade_points(
     n = len(points)
     mat = attrs.material[tri_idx].astype(np.int64)
     refl = REFLECTANCE[mat].copy()
+    paint_car = mat == Material.CAR_PAINT
+    if paint_car.any():
+        # Car paint answers the 905 nm beam about as its colour is bright: dark cars are the
+        # weakest returns of a street scene and drop out first at range.
+        lum = attrs.color[tri_idx[paint_car]] @ np.array([0.3, 0.59, 0.11])
+        refl[paint_car] = 0.05 + 0.7 * lum
     coarse = value_noise(points, 0.35, 1)
     refl += 0.08 * (coarse - 0.5)
     road = mat == Material.ASPHALT

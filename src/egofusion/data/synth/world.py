@@ -6,16 +6,27 @@ writers of data/kitti.py into a temporary sibling folder, writes ``synth_manifes
 and renames the folder into place, so a killed run never looks complete; ``ensure_world``
 reuses a complete world and regenerates anything else. Sequence 03 has no velodyne/, as in
 KITTI.
+
+Concurrency: one process builds a world while others wait on its lock file
+(``.<world>.lock``, ``fcntl.flock``) and then reuse the result; temporary folders carry their
+writer's pid and are removed only once that process is dead; a process that got a world from
+``ensure_world`` holds a shared lock on ``.<world>.readers.lock`` until it exits, and a writer
+replaces an existing world only when no reader holds it. Render workers die with their parent
+(``PR_SET_PDEATHSIG`` on Linux, plus a parent-pid watchdog), so ``kill -9`` leaves no orphans.
 """
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import json
 import os
 import shutil
+import sys
+import threading
 import time
 import uuid
-from collections.abc import Iterable
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -32,7 +43,13 @@ from egofusion.data.synth.presets import SynthPreset, get_preset
 from egofusion.data.synth.render import SequenceRenderer
 from egofusion.data.synth.rig import calibration_for, image_size_for
 from egofusion.data.synth.scene import MovingCars, StaticScene, build_scene
-from egofusion.data.synth.trajectory import Trajectory, generate_trajectory
+from egofusion.data.synth.sensors import (
+    DEFAULT_SENSOR_NOISE,
+    SENSOR_NOISE,
+    SensorNoise,
+    get_sensor_noise,
+)
+from egofusion.data.synth.trajectory import MOTION_PROFILES, Trajectory, generate_trajectory
 
 __all__ = [
     "MANIFEST",
@@ -48,7 +65,8 @@ __all__ = [
 
 MANIFEST = "synth_manifest.json"
 #: Bump when the generated content changes, so cached worlds are regenerated.
-SYNTH_VERSION = 2
+#: 3: sensor models (sensors.py), 600-frame default 09/10, car paint reflectance from colour.
+SYNTH_VERSION = 3
 #: Sequences written without velodyne/, like KITTI's 03 (no raw LiDAR released).
 NO_VELODYNE = frozenset({"03"})
 
@@ -72,10 +90,18 @@ class SequenceWorld:
 
 
 def build_sequence(
-    seq_id: str, preset: str | SynthPreset = "default", seed: int = 0, n_frames: int | None = None
+    seq_id: str,
+    preset: str | SynthPreset = "default",
+    seed: int = 0,
+    n_frames: int | None = None,
+    sensor_noise: str | SensorNoise | None = DEFAULT_SENSOR_NOISE,
 ) -> SequenceWorld:
-    """Trajectory, scene and renderer of one sequence (nothing written, nothing rendered yet)."""
+    """Trajectory, scene and renderer of one sequence (nothing written, nothing rendered yet).
+
+    ``sensor_noise``: a name of ``sensors.SENSOR_NOISE`` ("kitti" default, "none" = perfect).
+    """
     p = get_preset(preset)
+    noise = get_sensor_noise(sensor_noise)
     seq_id = f"{int(seq_id):02d}"
     n = p.n_frames(seq_id) if n_frames is None else int(n_frames)
     traj = generate_trajectory(seq_id, n, seed)
@@ -86,7 +112,7 @@ def build_sequence(
         scene=scene, cars=cars, T_w_cam0=traj.T_w_cam0, times=traj.times, s_ego=traj.s,
         calib=calib, image_size=size, supersample=p.supersample, lidar_azimuth=p.lidar_azimuth,
         lidar_range=p.lidar_range, lidar_min_return=p.lidar_min_return, shadows=p.shadows,
-        texture_octaves=p.texture_octaves,
+        texture_octaves=p.texture_octaves, sensor_noise=noise, seed=seed, seq_id=seq_id,
     )  # fmt: skip
     return SequenceWorld(seq_id, p, traj, scene, cars, calib, size, renderer)
 
@@ -112,7 +138,17 @@ def parse_sequences(spec: str | Iterable[str] | None) -> list[str] | None:
     return sorted(out)
 
 
-def _manifest(p: SynthPreset, seed: int, seqs: list[str]) -> dict:
+def _check_sequences(p: SynthPreset, seqs: list[str]) -> None:
+    """Refuse, in one line, sequences that cannot be generated (no KITTI motion profile)."""
+    bad = [s for s in seqs if s not in MOTION_PROFILES]
+    if bad:
+        raise ValueError(
+            f"preset {p.name!r}: cannot generate sequence(s) {', '.join(bad)}; the synthetic "
+            f"world has {min(MOTION_PROFILES)}-{max(MOTION_PROFILES)} (KITTI's with ground truth)"
+        )
+
+
+def _manifest(p: SynthPreset, seed: int, seqs: list[str], noise: SensorNoise) -> dict:
     return {
         "version": SYNTH_VERSION,
         "preset": p.name,
@@ -120,20 +156,26 @@ def _manifest(p: SynthPreset, seed: int, seqs: list[str]) -> dict:
         "sequences": seqs,
         "frames": {s: p.n_frames(s) for s in seqs},
         "scale": p.scale,
+        "sensor_noise": noise.describe(),
     }
 
 
 def is_complete(
-    out_dir: str | Path, preset: str | SynthPreset, seed: int, sequences: list[str] | None = None
+    out_dir: str | Path,
+    preset: str | SynthPreset,
+    seed: int,
+    sequences: list[str] | None = None,
+    sensor_noise: str | SensorNoise | None = DEFAULT_SENSOR_NOISE,
 ) -> bool:
-    """True if ``out_dir`` holds a finished world of this preset, seed and sequences."""
+    """True if ``out_dir`` holds a finished world of this preset, seed, sequences and sensors."""
     p = get_preset(preset)
     seqs = parse_sequences(sequences) or list(p.sequences)
     try:
         found = json.loads((Path(out_dir) / MANIFEST).read_text())
-    except (OSError, ValueError):
+        want = _manifest(p, seed, seqs, get_sensor_noise(sensor_noise))
+    except (OSError, ValueError, KeyError):
         return False
-    return found == _manifest(p, seed, seqs)
+    return found == json.loads(json.dumps(want))  # tuples -> lists, as the file has them
 
 
 def _pid_alive(pid: int) -> bool:
@@ -147,14 +189,74 @@ def _pid_alive(pid: int) -> bool:
 
 
 def _clean_stale_temps(out_dir: Path) -> None:
-    """Remove temporary siblings left by killed generations (their process is gone)."""
-    for tmp in out_dir.parent.glob(f".{out_dir.name}.tmp-*"):
+    """Remove temporary and trash siblings left by killed generations whose process is gone
+    (the writer's pid is in the name: ``.<world>.tmp-<pid>-<hex>``); live writers' stay."""
+    for pattern in (f".{out_dir.name}.tmp-*", f".{out_dir.name}.old-*"):
+        for tmp in out_dir.parent.glob(pattern):
+            try:
+                pid = int(tmp.name.rsplit("-", 2)[-2])
+            except ValueError:
+                continue
+            if not _pid_alive(pid):
+                shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _lock_file(out_dir: Path, kind: str) -> Path:
+    return out_dir.parent / f".{out_dir.name}.{kind}"
+
+
+@contextlib.contextmanager
+def _build_lock(out_dir: Path) -> Iterator[bool]:
+    """Exclusive lock of one world's builders; yields True if another process held it first
+    (then the caller looks whether that one already built what it wants)."""
+    path = _lock_file(out_dir, "lock")
+    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        waited = False
         try:
-            pid = int(tmp.name.rsplit("-", 2)[-2])
-        except ValueError:
-            continue
-        if not _pid_alive(pid):
-            shutil.rmtree(tmp, ignore_errors=True)
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            waited = True
+            print(f"waiting for another process building {out_dir} ...", file=sys.stderr)
+            fcntl.flock(fd, fcntl.LOCK_EX)
+        yield waited
+    finally:
+        os.close(fd)  # releases the lock
+
+
+#: Worlds this process reads: path -> fd holding a shared lock on ``.<world>.readers.lock``.
+_READING: dict[str, int] = {}
+
+
+def _hold_reader(out_dir: Path) -> None:
+    key = str(out_dir)
+    if key in _READING:
+        return
+    fd = os.open(_lock_file(out_dir, "readers.lock"), os.O_RDWR | os.O_CREAT, 0o644)
+    fcntl.flock(fd, fcntl.LOCK_SH)  # waits only while a writer swaps the folder
+    _READING[key] = fd
+
+
+def _release_reader(out_dir: Path) -> None:
+    fd = _READING.pop(str(out_dir), None)
+    if fd is not None:
+        os.close(fd)
+
+
+@contextlib.contextmanager
+def _no_readers(out_dir: Path) -> Iterator[None]:
+    """Exclusive lock on the readers' lock: no other process is reading ``out_dir``."""
+    _release_reader(out_dir)  # this process is the one replacing it
+    fd = os.open(_lock_file(out_dir, "readers.lock"), os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            print(f"waiting for processes reading {out_dir} to finish ...", file=sys.stderr)
+            fcntl.flock(fd, fcntl.LOCK_EX)
+        yield
+    finally:
+        os.close(fd)
 
 
 def generate_world(
@@ -164,19 +266,36 @@ def generate_world(
     sequences: list[str] | str | None = None,
     progress: bool = True,
     workers: int | None = None,
+    sensor_noise: str | SensorNoise | None = DEFAULT_SENSOR_NOISE,
 ) -> Path:
     """Render and write a synthetic KITTI world into ``out_dir`` (replaced atomically); returns it.
 
-    ``sequences`` defaults to the preset's (ranges like "00-10" are accepted). Deterministic in
-    ``seed``: the random streams are seeded from ``(seed, sequence, stage)``, so the bytes do
-    not depend on ``workers`` (processes, one sequence each; default: up to 2 for worlds of
-    more than 200 frames, where the start-up of a process pays off).
+    ``sequences`` defaults to the preset's (ranges like "00-10" are accepted; a sequence the
+    preset does not list gets a length scaled from the default preset's, see
+    ``SynthPreset.n_frames``). ``sensor_noise``: "kitti" (default) or "none" (perfect sensors),
+    see sensors.py. Deterministic in ``seed``: the random streams are seeded from
+    ``(seed, sequence, stage)``, so the bytes do not depend on ``workers`` (processes, one
+    sequence each; default: up to 2 for worlds of more than 200 frames, where the start-up of a
+    process pays off). If another process is building the same folder, this one waits and
+    returns that world when it is the one asked for.
     """
     p = get_preset(preset)
+    noise = get_sensor_noise(sensor_noise)
     seqs = parse_sequences(sequences) or list(p.sequences)
+    _check_sequences(p, seqs)
     out_dir = Path(out_dir).absolute()
     out_dir.parent.mkdir(parents=True, exist_ok=True)
-    _clean_stale_temps(out_dir)
+    with _build_lock(out_dir) as waited:
+        if waited and is_complete(out_dir, p, seed, seqs, noise):
+            return out_dir
+        _clean_stale_temps(out_dir)
+        _build(out_dir, p, seed, seqs, noise, progress, workers)
+    return out_dir
+
+
+def _build(out_dir: Path, p: SynthPreset, seed: int, seqs: list[str], noise: SensorNoise,
+           progress: bool, workers: int | None) -> None:  # fmt: skip
+    """Generate into ``.<world>.tmp-<pid>-<hex>`` and swap it in (holding the build lock)."""
     tmp = out_dir.parent / f".{out_dir.name}.tmp-{os.getpid()}-{uuid.uuid4().hex[:8]}"
     tmp.mkdir()
     total = sum(p.n_frames(s) for s in seqs)
@@ -186,35 +305,82 @@ def generate_world(
         t_start = time.perf_counter()
         with _progress(progress, total, f"synth {p.name} seed {seed}") as advance:
             if workers <= 1:
-                timings = {s: _generate_sequence(s, p, seed, tmp, advance) for s in seqs}
+                timings = {s: _generate_sequence(s, p, seed, noise, tmp, advance) for s in seqs}
             else:
-                timings = _generate_parallel(seqs, p, seed, tmp, advance, workers)
+                timings = _generate_parallel(seqs, p, seed, noise, tmp, advance, workers)
         timings["total_s"] = time.perf_counter() - t_start
         timings["s_per_frame"] = timings["total_s"] / max(total, 1)
         (tmp / "synth_timings.json").write_text(json.dumps(timings, indent=1))
-        (tmp / MANIFEST).write_text(json.dumps(_manifest(p, seed, seqs), indent=1))  # last
-        if out_dir.exists():
-            trash = out_dir.parent / f".{out_dir.name}.old-{os.getpid()}-{uuid.uuid4().hex[:8]}"
-            os.rename(out_dir, trash)
-            shutil.rmtree(trash, ignore_errors=True)
-        os.rename(tmp, out_dir)
+        manifest = _manifest(p, seed, seqs, noise)
+        (tmp / MANIFEST).write_text(json.dumps(manifest, indent=1))  # last
+        if out_dir.exists() or out_dir.is_symlink():
+            with _no_readers(out_dir):
+                trash = out_dir.parent / f".{out_dir.name}.old-{os.getpid()}-{uuid.uuid4().hex[:8]}"
+                os.rename(out_dir, trash)
+                os.rename(tmp, out_dir)
+            if trash.is_symlink():
+                trash.unlink()
+            else:
+                shutil.rmtree(trash, ignore_errors=True)
+        else:
+            os.rename(tmp, out_dir)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
-    return out_dir
 
 
-def _generate_sequence(seq: str, p: SynthPreset, seed: int, root: Path, advance) -> float:
+def _generate_sequence(
+    seq: str, p: SynthPreset, seed: int, noise: SensorNoise, root: Path, advance
+) -> float:
     t0 = time.perf_counter()
-    _write_sequence(build_sequence(seq, p, seed), root, advance)
+    _write_sequence(build_sequence(seq, p, seed, sensor_noise=noise), root, advance)
     return time.perf_counter() - t0
 
 
-def _worker(seq: str, preset: str | SynthPreset, seed: int, root: str, queue) -> float:
-    return _generate_sequence(seq, get_preset(preset), seed, Path(root), lambda: queue.put(1))
+_TICKS = None  # the worker's progress queue (set by _init_worker)
 
 
-def _generate_parallel(seqs, p: SynthPreset, seed: int, root: Path, advance, workers: int) -> dict:
+def _init_worker(queue, parent_pid: int) -> None:
+    """Worker start: die with the parent, keep the progress queue.
+
+    ``PR_SET_PDEATHSIG`` (Linux) has the kernel SIGKILL this worker when its parent dies, even
+    by ``kill -9``; a daemon thread polling ``os.getppid()`` covers other systems and the race
+    where the parent died before the call. No multiprocessing Manager: its server process
+    would outlive a killed parent.
+    """
+    global _TICKS
+    _TICKS = queue
+    if sys.platform.startswith("linux"):
+        try:
+            import ctypes
+            import signal
+
+            libc = ctypes.CDLL(None, use_errno=True)
+            libc.prctl(1, int(signal.SIGKILL), 0, 0, 0)  # 1 = PR_SET_PDEATHSIG
+        except (OSError, AttributeError):
+            pass
+    if os.getppid() != parent_pid:
+        os._exit(1)
+
+    def watch() -> None:
+        while True:
+            time.sleep(0.5)
+            if os.getppid() != parent_pid:
+                os._exit(1)
+
+    threading.Thread(target=watch, daemon=True, name="parent-watchdog").start()
+
+
+def _worker(seq: str, preset: str | SynthPreset, seed: int, noise: str | SensorNoise,
+            root: str) -> float:  # fmt: skip
+    return _generate_sequence(
+        seq, get_preset(preset), seed, get_sensor_noise(noise), Path(root), lambda: _TICKS.put(1)
+    )
+
+
+def _generate_parallel(
+    seqs, p: SynthPreset, seed: int, noise: SensorNoise, root: Path, advance, workers: int
+) -> dict:
     """One sequence per task in ``workers`` spawned processes; frame ticks come back by queue."""
     import multiprocessing as mp
     import queue as queue_mod
@@ -222,11 +388,16 @@ def _generate_parallel(seqs, p: SynthPreset, seed: int, root: Path, advance, wor
 
     ctx = mp.get_context("spawn")  # safe even if the caller has threads (torch, rich)
     preset_arg = p.name if PRESETS_BY_NAME.get(p.name) is p else p
+    noise_arg = noise.name if SENSOR_NOISE.get(noise.name) is noise else noise
     # Longest sequences first, so the two processes finish at about the same time.
     order = sorted(seqs, key=p.n_frames, reverse=True)
-    with ctx.Manager() as manager, ProcessPoolExecutor(workers, mp_context=ctx) as pool:
-        q = manager.Queue()
-        futures = {s: pool.submit(_worker, s, preset_arg, seed, str(root), q) for s in order}
+    q = ctx.Queue()
+    with ProcessPoolExecutor(
+        workers, mp_context=ctx, initializer=_init_worker, initargs=(q, os.getpid())
+    ) as pool:
+        futures = {
+            s: pool.submit(_worker, s, preset_arg, seed, noise_arg, str(root)) for s in order
+        }
         pending = set(futures.values())
         while pending:
             try:
@@ -291,9 +462,18 @@ class _progress:
         return False
 
 
-def world_dir(cache_dir: str | Path, preset: str | SynthPreset = "default", seed: int = 0) -> Path:
-    """``cache_dir/synthetic/<preset>-seed<seed>``."""
-    return Path(cache_dir) / "synthetic" / f"{get_preset(preset).name}-seed{int(seed)}"
+def world_dir(
+    cache_dir: str | Path,
+    preset: str | SynthPreset = "default",
+    seed: int = 0,
+    sensor_noise: str | SensorNoise | None = DEFAULT_SENSOR_NOISE,
+) -> Path:
+    """``cache_dir/synthetic/<preset>-seed<seed>`` for the default sensors ("kitti"), and
+    ``cache_dir/synthetic/<preset>-seed<seed>-<sensor noise name>`` for any other, e.g.
+    ``tiny-seed0-none``, so worlds of different sensors never share a folder."""
+    noise = get_sensor_noise(sensor_noise)
+    suffix = "" if noise.name == DEFAULT_SENSOR_NOISE else f"-{noise.name}"
+    return Path(cache_dir) / "synthetic" / f"{get_preset(preset).name}-seed{int(seed)}{suffix}"
 
 
 def ensure_world(
@@ -302,10 +482,21 @@ def ensure_world(
     seed: int = 0,
     progress: bool = True,
     workers: int | None = None,
+    sensor_noise: str | SensorNoise | None = DEFAULT_SENSOR_NOISE,
 ) -> Path:
-    """Path of a complete world of ``preset`` and ``seed`` under ``cache_dir``; generates it if
-    missing, incomplete (no or a different manifest, e.g. after a killed run) or outdated."""
-    out = world_dir(cache_dir, preset, seed)
-    if not is_complete(out, preset, seed):
-        generate_world(out, preset, seed, progress=progress, workers=workers)
+    """Path of a complete world of ``preset``, ``seed`` and ``sensor_noise`` under
+    ``cache_dir``; generates it if missing, incomplete (no or a different manifest, e.g. after a
+    killed run) or outdated. Safe to call from many processes at once: one builds, the others
+    wait and reuse it. The caller holds a shared reader lock on the world until it exits, so no
+    other process replaces the folder under it."""
+    out = world_dir(cache_dir, preset, seed, sensor_noise).absolute()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    if is_complete(out, preset, seed, sensor_noise=sensor_noise):
+        _hold_reader(out)
+        if is_complete(out, preset, seed, sensor_noise=sensor_noise):
+            return out
+        _release_reader(out)  # replaced meanwhile by a different world: build ours
+    # No reader lock while building: a writer waiting for readers would wait for us.
+    generate_world(out, preset, seed, progress=progress, workers=workers, sensor_noise=sensor_noise)
+    _hold_reader(out)
     return out
