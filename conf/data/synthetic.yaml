@@ -7,12 +7,22 @@ root: null
 preset: default
 synth_seed: 0
 cache_dir: ${oc.env:EGOFUSION_CACHE,.egofusion_cache}
-# The dissertation's split: train on 00-08 without 03, 15 % of each training sequence's
-# frames drawn at random for validation, test on 09 and 10 in order.
+# The dissertation's sequences: train on 00-08 without 03, test on 09 and 10 in order. A
+# sequence in both lists stops the run. Test sequences may lack poses/NN.txt (KITTI 11-21):
+# they are predicted and written, without metrics.
 train_sequences: ["00", "01", "02", "04", "05", "06", "07", "08"]
 test_sequences: ["09", "10"]
+# Validation: val_fraction of each training sequence's frame pairs.
+#   blocks: up to `val_blocks` contiguous blocks spread over the sequence (placement seeded);
+#           the training pair on either side of a block is dropped, so no raw frame is read
+#           by both a training and a validation sample, windows included.
+#   random: the dissertation's protocol, pairs drawn at random (chunks of `window` pairs for
+#           windows); a validation pair then shares its frames with its training neighbours.
+val_split: blocks
 val_fraction: 0.15
-# Any non-empty subset of [rgb, flow, depth] (fusion=deepvo sets [rgb]).
+val_blocks: 3
+# Any non-empty subset of [rgb, flow, depth] (fusion=deepvo sets [rgb]). [rgb] alone reads
+# frames t and t+1 (pair_rgb is implied): a single frame holds no motion.
 modalities: ${oc.select:fusion.input_modalities,[rgb,flow,depth]}
 batch_size: 12
 num_workers: 0
@@ -20,6 +30,13 @@ pin_memory: false
 persistent_workers: false
 flow_method: dis
 flow_preset: medium
+# RAFT state-dict file for flow_method=raft_*; null = torchvision's file in the torch hub cache.
+raft_weights: null
+# Resample the raw frames by this factor before preprocessing (intrinsics, crop, flow and depth
+# follow); null = as recorded. target_size [W, H] fixes the crop size instead (eval.py sets it
+# from the checkpoint, so data of any size is fed at the training resolution).
+image_scale: null
+target_size: null
 color_jitter: {brightness: 0.2, contrast: 0.2, saturation: 0.2}
 # A sequence without a modality (no velodyne, as KITTI 03): skip it, or error.
 missing_modality: skip
@@ -28,3 +45,10 @@ max_frames_per_sequence: null
 window: ${oc.select:fusion.window,1}
 pair_rgb: ${oc.select:fusion.pair_rgb,false}
 seed: ${seed}
+# Set by eval.py from a checkpoint (EgoMotionDataModule.checkpoint_metadata): the training
+# normalisation and target statistics, so no training sequence is opened to recompute them.
+norm_stats: null
+train_target_mean: null
+train_target_std: null
+# Robustness study: a degradation of the raw test data (set in code, never on the command line).
+test_degradation: null
