@@ -1,0 +1,257 @@
+"""What an exported model must carry to be run without the training code: its input contract.
+
+A deployed model is only usable together with the preprocessing it was trained on (flow method
+and preset, minimum depth, Eigen crop size) and the training split's normalisation constants.
+:class:`EngineMeta` holds all of that as plain JSON-friendly values. It is read from a
+Lightning checkpoint (:func:`read_checkpoint`) and written into every exported file (ONNX
+``metadata_props``, TorchScript ``_extra_files``, and a sidecar ``<file>.json``).
+
+The checkpoint contract (training/module.py): ``ckpt["state_dict"]`` (the network under
+``model.``, the output scaling under ``target_mean``/``target_std``), the resolved run
+config under ``ckpt["hyper_parameters"]["config"]`` or, in older checkpoints,
+``ckpt["egofusion_config"]``, and ``ckpt["egofusion"]`` (version 1) with the normalisation
+statistics and the preprocessing. Older checkpoints lack ``ckpt["egofusion"]``; then
+:attr:`Checkpoint.meta` is None and the caller recomputes the statistics from the training data
+(:func:`meta_from_parts`; the ``egofusion-export`` command does this through the data module).
+
+No torch, Lightning or Hydra at import time.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+__all__ = [
+    "META_VERSION",
+    "META_KEY",
+    "EngineMeta",
+    "Checkpoint",
+    "CheckpointFormatError",
+    "read_checkpoint",
+    "meta_from_parts",
+]
+
+META_VERSION = 1
+# Key of the JSON document in ONNX metadata_props and the TorchScript extra file name.
+META_KEY = "egofusion"
+
+PathLike = str | os.PathLike
+
+
+class CheckpointFormatError(ValueError):
+    """A checkpoint or exported file lacks what the export needs; the message says what."""
+
+
+@dataclass(frozen=True)
+class EngineMeta:
+    """The input contract of an exported network.
+
+    norm_stats: ``NormStats.as_dict()`` of the training split (flow/depth affine maps).
+    target_mean, target_std: ``(3,)`` output scaling, ``pose = mean + std * raw``; the
+        exported graph already applies it (its output is metres and radians).
+    prep: ``PrepConfig`` as a dict (flow method and preset, min depth, ...).
+    modalities: the inputs the network reads, canonical order (rgb, flow, depth).
+    window, pair_rgb: 1 and False for frame-pair models (the only ones exported).
+    crop_hw: ``(h, w)`` of the network input (the Eigen crop at the data's scale).
+    depth_invalid: "affine" or "zero" (see data/datasets.py).
+    """
+
+    norm_stats: dict[str, Any]
+    target_mean: tuple[float, float, float]
+    target_std: tuple[float, float, float]
+    prep: dict[str, Any]
+    modalities: tuple[str, ...]
+    crop_hw: tuple[int, int]
+    window: int = 1
+    pair_rgb: bool = False
+    depth_invalid: str = "affine"
+    version: int = META_VERSION
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        # JSON-normal form (lists, no tuples; no degradation object), so that metadata read
+        # back from a file compares equal to the metadata it was written from.
+        prep = {k: v for k, v in dict(self.prep).items() if k != "degradation"}
+        for name, value in (("norm_stats", self.norm_stats), ("prep", prep)):
+            object.__setattr__(self, name, json.loads(json.dumps(dict(value))))
+        object.__setattr__(self, "modalities", tuple(str(m) for m in self.modalities))
+        object.__setattr__(self, "crop_hw", tuple(int(v) for v in self.crop_hw))
+        object.__setattr__(self, "target_mean", tuple(float(v) for v in self.target_mean))
+        object.__setattr__(self, "target_std", tuple(float(v) for v in self.target_std))
+
+    def to_dict(self) -> dict[str, Any]:
+        d = asdict(self)
+        d["modalities"] = list(self.modalities)
+        d["crop_hw"] = list(self.crop_hw)
+        d["target_mean"] = list(self.target_mean)
+        d["target_std"] = list(self.target_std)
+        return d
+
+    def to_json(self) -> str:
+        return json.dumps(self.to_dict(), sort_keys=True)
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any], where: str = "metadata") -> EngineMeta:
+        """Parse an exported file's metadata or a checkpoint's ``ckpt["egofusion"]`` block.
+
+        Two checkpoint layouts are read: the flat one (``norm_stats``, ``target_mean``, ...,
+        ``prep``, ``crop_hw`` at the top) and the data-module one (an ``inputs`` block with
+        ``norm_stats``, ``train_target_mean``/``_std``, ``prep_config`` and the cropped
+        ``image_size`` ``(w, h)``, as ``EgoMotionDataModule.checkpoint_metadata`` writes it).
+        """
+        version = int(d.get("version", META_VERSION))
+        if version > META_VERSION:
+            raise CheckpointFormatError(
+                f"{where}: egofusion metadata version {version} is newer than this code "
+                f"({META_VERSION}); update egofusion"
+            )
+        if "inputs" in d and "norm_stats" not in d:
+            d = _flatten_inputs(d["inputs"] or {})
+        need = ("norm_stats", "target_mean", "target_std", "prep", "modalities", "crop_hw")
+        missing = [k for k in need if d.get(k) is None]
+        if missing:
+            raise CheckpointFormatError(
+                f"{where}: egofusion metadata lacks {missing}; expected the keys {list(need)} "
+                "(see egofusion/export/meta.py)"
+            )
+        return cls(
+            norm_stats=dict(d["norm_stats"]),
+            target_mean=tuple(float(v) for v in d["target_mean"]),
+            target_std=tuple(float(v) for v in d["target_std"]),
+            prep=dict(d["prep"]),
+            modalities=tuple(str(m) for m in d["modalities"]),
+            crop_hw=tuple(int(v) for v in d["crop_hw"]),
+            window=int(d.get("window", 1)),
+            pair_rgb=bool(d.get("pair_rgb", False)),
+            depth_invalid=str(d.get("depth_invalid", "affine")),
+            version=version,
+            extra=dict(d.get("extra", {})),
+        )
+
+    @classmethod
+    def from_json(cls, text: str, where: str = "metadata") -> EngineMeta:
+        try:
+            return cls.from_dict(json.loads(text), where)
+        except json.JSONDecodeError as err:
+            raise CheckpointFormatError(f"{where}: metadata is not JSON ({err})") from err
+
+    def norm(self):
+        """The :class:`~egofusion.data.datasets.NormStats` of ``norm_stats``."""
+        from egofusion.data.datasets import NormStats
+
+        return NormStats.from_dict(self.norm_stats)
+
+    def prep_config(self):
+        """The :class:`~egofusion.data.cache.PrepConfig` the network's inputs were made with."""
+        from egofusion.data.cache import PrepConfig
+
+        known = set(PrepConfig.__dataclass_fields__) - {"degradation", "max_frames"}
+        return PrepConfig(**{k: v for k, v in self.prep.items() if k in known})
+
+
+def _flatten_inputs(inputs: dict[str, Any]) -> dict[str, Any]:
+    """The data-module layout of ``ckpt["egofusion"]["inputs"]`` in the flat form."""
+    kwargs = inputs.get("datamodule_kwargs") or {}
+    size = inputs.get("image_size")  # cropped (w, h)
+    return {
+        "norm_stats": inputs.get("norm_stats"),
+        "target_mean": inputs.get("train_target_mean"),
+        "target_std": inputs.get("train_target_std"),
+        "prep": inputs.get("prep_config"),
+        "modalities": inputs.get("modalities"),
+        "crop_hw": None if size is None else (int(size[1]), int(size[0])),
+        "window": inputs.get("window", 1),
+        "pair_rgb": inputs.get("pair_rgb", False),
+        "depth_invalid": kwargs.get("depth_invalid", "affine"),
+    }
+
+
+@dataclass
+class Checkpoint:
+    """What :func:`read_checkpoint` returns.
+
+    config: the resolved run config (``fusion``, ``encoder``, ``data`` nodes with ``_target_``).
+    network_state: the fusion network's state dict (the ``model.`` prefix removed).
+    target_mean, target_std: the output-scaling buffers ``(3,)``.
+    meta: the checkpoint's ``ckpt["egofusion"]`` or None (older checkpoints).
+    """
+
+    path: Path
+    config: dict[str, Any]
+    network_state: dict[str, Any]
+    target_mean: tuple[float, float, float]
+    target_std: tuple[float, float, float]
+    meta: EngineMeta | None
+
+
+def read_checkpoint(path: PathLike) -> Checkpoint:
+    """Read an egofusion Lightning checkpoint (current and older layouts)."""
+    import torch
+
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"ckpt_path={path} does not exist (expected a .ckpt file)")
+    ckpt = torch.load(path, map_location="cpu", weights_only=False)
+    if not isinstance(ckpt, dict) or "state_dict" not in ckpt:
+        raise CheckpointFormatError(f"{path}: not a Lightning checkpoint (no 'state_dict')")
+    block = dict(ckpt.get(META_KEY) or {})
+    config = (
+        block.get("config")
+        or (ckpt.get("hyper_parameters") or {}).get("config")
+        or ckpt.get("egofusion_config")
+    )
+    if not config or "fusion" not in config:
+        raise CheckpointFormatError(
+            f"{path}: no run config (neither hyper_parameters.config nor egofusion_config); "
+            "was it written by egofusion's train.py?"
+        )
+    state = ckpt["state_dict"]
+    network_state = {k[len("model.") :]: v for k, v in state.items() if k.startswith("model.")}
+    if not network_state:
+        raise CheckpointFormatError(f"{path}: state_dict has no 'model.*' keys")
+    mean = tuple(float(v) for v in state.get("target_mean", torch.zeros(3)).tolist())
+    std = tuple(float(v) for v in state.get("target_std", torch.ones(3)).tolist())
+    meta = None
+    if "inputs" in block and "norm_stats" not in block:
+        block = {"version": block.get("version", META_VERSION)} | _flatten_inputs(
+            block["inputs"] or {}
+        )
+    if block.get("norm_stats"):  # older checkpoints: no block, or one without statistics
+        block["target_mean"] = block.get("target_mean") or list(mean)
+        block["target_std"] = block.get("target_std") or list(std)
+        meta = EngineMeta.from_dict(block, where=f"{path} [{META_KEY!r}]")
+    return Checkpoint(path, dict(config), network_state, mean, std, meta)
+
+
+def meta_from_parts(
+    config: dict[str, Any],
+    norm_stats: dict[str, Any],
+    target_mean: Any,
+    target_std: Any,
+    crop_hw: tuple[int, int],
+) -> EngineMeta:
+    """Metadata for an older checkpoint from its config and recomputed statistics."""
+    data = config.get("data", {})
+    prep = {
+        "flow": "flow" in data.get("modalities", ()),
+        "flow_method": data.get("flow_method", "dis"),
+        "flow_preset": data.get("flow_preset", "medium"),
+        "raft_weights": None,
+        "depth": "depth" in data.get("modalities", ()),
+        "min_depth": 0.1,
+    }
+    return EngineMeta(
+        norm_stats=dict(norm_stats),
+        target_mean=tuple(float(v) for v in target_mean),
+        target_std=tuple(float(v) for v in target_std),
+        prep=prep,
+        modalities=tuple(data.get("modalities", ("rgb", "flow", "depth"))),
+        crop_hw=(int(crop_hw[0]), int(crop_hw[1])),
+        window=int(data.get("window", 1)),
+        pair_rgb=bool(data.get("pair_rgb", False)),
+        depth_invalid=str(data.get("depth_invalid", "affine")),
+    )

@@ -1,0 +1,277 @@
+"""Deployment export: ONNX and TorchScript files with metadata, parity with the PyTorch model,
+the runner on raw KITTI-layout frames, INT8 quantization and the engine benchmark's keys."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+from hydra.core.global_hydra import GlobalHydra
+from hydra.core.hydra_config import HydraConfig
+from omegaconf import open_dict
+
+pytest.importorskip("onnxruntime")
+pytest.importorskip("openvino")
+
+CONF = Path(__file__).resolve().parents[1] / "conf"
+PARITY = 1e-4  # issue 15: <= 1e-4 relative on the pose outputs in float32
+
+
+def _compose(overrides: list[str], run_dir: Path):
+    """The real config with test overrides; HydraConfig set as in a run (``${hydra:...}``)."""
+    GlobalHydra.instance().clear()
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+        cfg = compose("config", overrides=overrides, return_hydra_config=True)
+    with open_dict(cfg):
+        cfg.hydra.runtime.output_dir = str(run_dir)
+    HydraConfig.instance().set_config(cfg)
+    return cfg
+
+
+@pytest.fixture(scope="module")
+def trained(tiny_cache_dir, tmp_path_factory):
+    """A one-epoch tiny checkpoint written by Lightning, its module and data module."""
+    import lightning.pytorch as pl
+
+    from egofusion.pipeline import build_datamodule, build_module
+
+    work = tmp_path_factory.mktemp("export")
+    cfg = _compose(
+        [
+            "data.preset=tiny",
+            f"data.cache_dir={tiny_cache_dir}",
+            "encoder=test_tiny",
+            "data.batch_size=4",
+            "data.num_workers=0",
+        ],
+        work,
+    )
+    pl.seed_everything(0)
+    dm = build_datamodule(cfg)
+    module = build_module(cfg)
+    trainer = pl.Trainer(
+        max_epochs=1,
+        limit_train_batches=2,
+        limit_val_batches=1,
+        logger=False,
+        enable_checkpointing=False,
+        enable_progress_bar=False,
+        enable_model_summary=False,
+        accelerator="cpu",
+        default_root_dir=str(work),
+    )
+    trainer.fit(module, datamodule=dm)
+    ckpt = work / "tiny.ckpt"
+    trainer.save_checkpoint(ckpt)
+    module.eval()
+    return {"ckpt": ckpt, "module": module, "dm": dm, "work": work, "cfg": cfg}
+
+
+def _meta(trained):
+    from egofusion.export.meta import meta_from_parts, read_checkpoint
+
+    ck = read_checkpoint(trained["ckpt"])
+    if ck.meta is not None:
+        return ck.meta
+    dm = trained["dm"]
+    w, h = dm.image_size
+    return meta_from_parts(ck.config, dm.norm_stats, ck.target_mean, ck.target_std, (h, w))
+
+
+def _torch_reference(trained, seq: str) -> np.ndarray:
+    """The Lightning module's own (N-1, 3) predictions on a cached test sequence."""
+    dm, module = trained["dm"], trained["module"]
+    out = []
+    with torch.inference_mode():
+        for batch in dm.sequence_dataloader(seq):
+            out.append(module(batch).pose.numpy())
+    return np.concatenate(out).astype(np.float64)
+
+
+def _cache_feeds(trained, seq: str, meta):
+    from egofusion.export.quantize import cache_feeds
+
+    entry = trained["dm"].entries[seq]
+    return list(
+        cache_feeds({seq: entry}, [(seq, t) for t in range(entry.n_pairs)], meta.modalities)
+    )
+
+
+def test_read_checkpoint_contract(trained):
+    from egofusion.export.meta import EngineMeta, read_checkpoint
+
+    ck = read_checkpoint(trained["ckpt"])
+    assert {"fusion", "encoder", "data"} <= set(ck.config)
+    assert ck.network_state and not any(k.startswith("model.") for k in ck.network_state)
+    np.testing.assert_allclose(ck.target_std, trained["module"].target_std.numpy(), rtol=1e-6)
+    meta = _meta(trained)
+    assert meta.modalities == ("rgb", "flow", "depth")
+    assert EngineMeta.from_json(meta.to_json()) == meta
+
+
+def test_new_checkpoint_metadata_is_read(trained, tmp_path):
+    """The ckpt["egofusion"] block of the checkpoint contract is read as is."""
+    from egofusion.export.meta import read_checkpoint
+
+    meta = _meta(trained)
+    ckpt = torch.load(trained["ckpt"], map_location="cpu", weights_only=False)
+    ckpt["egofusion"] = meta.to_dict()
+    path = tmp_path / "new.ckpt"
+    torch.save(ckpt, path)
+    assert read_checkpoint(path).meta == meta
+
+
+@pytest.mark.parametrize("fmt", ["onnx", "torchscript"])
+def test_cli_exports_with_metadata(trained, tmp_path, fmt):
+    from egofusion.export.cli import main
+    from egofusion.export.export import read_onnx_meta, read_torchscript_meta, sidecar_path
+
+    out = tmp_path / ("m.onnx" if fmt == "onnx" else "m.pt")
+    args = [f"ckpt_path={trained['ckpt']}", f"format={fmt}", f"out={out}"]
+    assert main(args) == 0
+    meta = (read_onnx_meta if fmt == "onnx" else read_torchscript_meta)(out)
+    assert meta == _meta(trained)
+    side = json.loads(sidecar_path(out).read_text())
+    assert side["normalisation"] == "in_graph" and side["format"] == fmt
+    assert side["inputs"]["rgb"]["dtype"] == "uint8"
+    assert side["prep"]["flow_method"] == "dis"
+
+
+@pytest.fixture(scope="module")
+def exported(trained):
+    from egofusion.export.cli import build_network
+    from egofusion.export.export import export_model
+    from egofusion.export.meta import read_checkpoint
+
+    ck = read_checkpoint(trained["ckpt"])
+    net = build_network(ck.config)
+    net.load_state_dict(ck.network_state)
+    meta = _meta(trained)
+    work = trained["work"]
+    return {
+        "meta": meta,
+        "onnx": export_model(net, meta, work / "m.onnx", "onnx"),
+        "torchscript": export_model(net, meta, work / "m.pt", "torchscript"),
+    }
+
+
+@pytest.mark.parametrize("backend", ["onnxruntime", "openvino", "torchscript"])
+def test_parity_with_pytorch_on_cached_frames(trained, exported, backend):
+    from egofusion.export.runner import load_engine, relative_error
+
+    path = exported["torchscript" if backend == "torchscript" else "onnx"]
+    engine = load_engine(path, backend=backend, threads=1)
+    ref = _torch_reference(trained, "09")
+    pred = np.concatenate([engine(f) for f in _cache_feeds(trained, "09", exported["meta"])])
+    assert pred.shape == ref.shape
+    assert relative_error(pred, ref) <= PARITY
+
+
+def test_runner_on_raw_frames_matches_the_cached_pipeline(trained, exported, tmp_path):
+    """Reading, flow, depth and crop in the runner equal the cache's: same poses as training's
+    test stage, written in KITTI format."""
+    from egofusion.data.kitti import read_poses
+    from egofusion.export.runner import load_engine, predict_sequence, relative_error
+    from egofusion.geometry import integrate_targets
+
+    dm = trained["dm"]
+    engine = load_engine(exported["onnx"], backend="onnxruntime", threads=1)
+    result = predict_sequence(engine, dm.dataset_root, "09", out_dir=tmp_path, overlap=True)
+    ref = _torch_reference(trained, "09")
+    assert relative_error(result.relative, ref) <= PARITY
+    poses = read_poses(tmp_path / "09.txt")
+    assert poses.shape == (len(ref) + 1, 4, 4)
+    np.testing.assert_allclose(poses, integrate_targets(result.relative), atol=1e-9)
+    serial = predict_sequence(engine, dm.dataset_root, "09", overlap=False)
+    np.testing.assert_array_equal(serial.relative, result.relative)
+
+
+def test_cli_run_writes_kitti_poses(trained, exported, tmp_path):
+    from egofusion.export.cli import main
+
+    out = tmp_path / "pred"
+    root = trained["dm"].dataset_root
+    assert (
+        main(
+            [
+                "run",
+                f"model={exported['onnx']}",
+                f"root={root}",
+                "sequences=09,10",
+                f"out={out}",
+                "backend=openvino",
+            ]
+        )
+        == 0
+    )
+    for seq in ("09", "10"):
+        rows = (out / f"{seq}.txt").read_text().splitlines()
+        assert len(rows) == trained["dm"].entries[seq].n_frames
+        assert all(len(r.split()) == 12 for r in rows)
+
+
+def test_int8_quantization_runs_and_stays_close(trained, exported, tmp_path):
+    from egofusion.export.quantize import cache_feeds, calibration_indices, quantize_int8
+    from egofusion.export.runner import load_engine
+
+    dm, meta = trained["dm"], exported["meta"]
+    idx = calibration_indices(dm.splits["train"], 16)
+    q = quantize_int8(
+        exported["onnx"],
+        tmp_path / "m.int8.onnx",
+        cache_feeds(dm.entries, idx, meta.modalities),
+        meta,
+    )
+    import onnx
+
+    ops = {n.op_type for n in onnx.load(str(q)).graph.node}
+    assert "QuantizeLinear" in ops and "DequantizeLinear" in ops
+    ref = _torch_reference(trained, "09")
+    for backend in ("onnxruntime", "openvino"):
+        engine = load_engine(q, backend=backend, threads=1)
+        assert engine.meta == meta
+        pred = np.concatenate([engine(f) for f in _cache_feeds(trained, "09", meta)])
+        # A tiny one-epoch network: int8 stays within 10 % of the pose scale.
+        scale = np.abs(ref).max(axis=0)
+        assert np.all(np.abs(pred - ref).max(axis=0) <= 0.1 * scale + 1e-3), backend
+
+
+def test_bf16_engine_runs_close(trained, exported):
+    from egofusion.export.runner import load_engine
+
+    meta = exported["meta"]
+    engine = load_engine(exported["onnx"], backend="openvino", threads=1, precision="bf16")
+    ref = _torch_reference(trained, "09")
+    pred = np.concatenate([engine(f) for f in _cache_feeds(trained, "09", meta)])
+    scale = np.abs(ref).max(axis=0)
+    assert np.all(np.abs(pred - ref).max(axis=0) <= 0.05 * scale + 1e-3)
+
+
+def test_deepvo_is_refused_with_a_clear_message(exported):
+    from dataclasses import replace
+
+    from egofusion.export.export import DeployModel
+
+    meta = replace(exported["meta"], window=4, pair_rgb=True)
+    with pytest.raises(NotImplementedError, match="frame-pair"):
+        DeployModel(torch.nn.Identity(), meta)
+
+
+def test_frames_of_another_size_are_resampled_to_the_model_crop(trained, exported):
+    from dataclasses import replace
+
+    from egofusion.data.kitti import open_sequence
+    from egofusion.export.runner import FramePreprocessor
+
+    h, w = exported["meta"].crop_hw
+    meta = replace(exported["meta"], crop_hw=(h // 2, w // 2))
+    seq = open_sequence(trained["dm"].dataset_root, "09")
+    prep = FramePreprocessor(seq, meta)
+    _, feeds = next(prep.pairs())
+    assert feeds["rgb"].shape == (1, 3, h // 2, w // 2) and feeds["rgb"].dtype == np.uint8
+    assert feeds["flow"].shape == (1, 2, h // 2, w // 2)
+    assert feeds["depth"].shape == (1, 1, h // 2, w // 2)
