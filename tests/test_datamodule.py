@@ -9,7 +9,12 @@ import pytest
 import torch
 
 from egofusion.data.cache import PrepConfig, build_caches, load_cache
-from egofusion.data.datamodule import EgoMotionDataModule, split_blocks, split_frames
+from egofusion.data.datamodule import (
+    INPUT_ARGUMENTS,
+    EgoMotionDataModule,
+    split_blocks,
+    split_frames,
+)
 from egofusion.data.datasets import (
     IMAGENET_MEAN,
     IMAGENET_STD,
@@ -451,7 +456,8 @@ def test_injected_statistics_skip_training_and_predict_without_poses(root, tmp_p
     trained.setup()
     meta = trained.checkpoint_metadata()
     assert meta["norm_stats"] == trained.norm_stats and meta["window"] == 1
-    assert meta["prep_config"]["flow_method"] == "dis" and meta["image_size"] == [W, H]
+    assert meta["prep"]["flow_method"] == "dis" and meta["image_size"] == [W, H]
+    assert meta["target_size"] == [W, H] and meta["split"]["val_split"] == "blocks"
     assert meta["modalities"] == ["rgb", "flow", "depth"] and len(meta["train_target_mean"]) == 3
 
     # Another root: 09 as before, 11 without poses, and a training sequence that cannot open.
@@ -461,7 +467,7 @@ def test_injected_statistics_skip_training_and_predict_without_poses(root, tmp_p
     )
     write_kitti_sequence(other, "11", n_frames=6, size=SIZE, scale=SCALE, seed=5, with_poses=False)
     (other / "sequences" / "00").mkdir()  # no images, no calibration: opening it fails
-    kw = meta["datamodule_kwargs"]
+    kw = {k: meta[k] for k in INPUT_ARGUMENTS}
     dm = _dm(other, tmp_path / "b", train_sequences=["00"], test_sequences=["09", "11"], **kw)
     dm.prepare_data()
     dm.setup("test")

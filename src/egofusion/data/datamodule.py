@@ -51,11 +51,26 @@ from egofusion.data.datasets import (
 )
 from egofusion.data.degradation import Degradation
 
-__all__ = ["EgoMotionDataModule", "split_frames", "split_blocks", "VAL_SPLITS"]
+__all__ = ["EgoMotionDataModule", "split_frames", "split_blocks", "VAL_SPLITS", "INPUT_ARGUMENTS"]
 
 DEFAULT_TRAIN = ["00", "01", "02", "04", "05", "06", "07", "08"]
 DEFAULT_TEST = ["09", "10"]
 VAL_SPLITS = ("blocks", "random")
+#: Constructor arguments that fix the model's inputs; :meth:`checkpoint_metadata` records them.
+INPUT_ARGUMENTS = (
+    "modalities",
+    "window",
+    "pair_rgb",
+    "flow_method",
+    "flow_preset",
+    "raft_weights",
+    "image_scale",
+    "target_size",
+    "depth_invalid",
+    "norm_stats",
+    "train_target_mean",
+    "train_target_std",
+)
 
 
 def _check_fraction(val_fraction: float) -> None:
@@ -737,14 +752,18 @@ class EgoMotionDataModule(L.LightningDataModule):
     def checkpoint_metadata(self) -> dict[str, Any]:
         """Everything a checkpoint must carry to rebuild this module's inputs elsewhere.
 
-        ``"datamodule_kwargs"`` holds the constructor arguments that fix the inputs
-        (preprocessing, normalisation, modalities, window): ``EgoMotionDataModule(...,
-        **meta["datamodule_kwargs"])`` on other data feeds the model exactly as in training,
-        without opening a training sequence. The other keys record the rest for reading:
-        the full :class:`PrepConfig`, the cropped input size, the split and the source.
+        The keys in :data:`INPUT_ARGUMENTS` are constructor arguments that fix the inputs
+        (normalisation and target statistics, modalities, window, pair_rgb, flow, image scale
+        and the crop size as ``target_size``): ``EgoMotionDataModule(..., **{k: meta[k] for k
+        in INPUT_ARGUMENTS})`` on other data feeds the model as in training, without opening a
+        training sequence. The other keys are records: ``prep`` (the full :class:`PrepConfig`),
+        ``image_size`` (the cropped input ``[W, H]``), ``split`` and ``origin``.
         """
         mean, std = self.train_target_mean, self.train_target_std
-        kwargs = {
+        crop = list(self.image_size) if self.entries else None
+        prep = dataclasses.asdict(self.prep_config)
+        prep["degradation"] = None  # the clean preprocessing: degradations are test-time only
+        meta = {
             "modalities": list(self.modalities),
             "window": int(self.window),
             "pair_rgb": bool(self.pair_rgb),
@@ -753,21 +772,13 @@ class EgoMotionDataModule(L.LightningDataModule):
             "raft_weights": self.raft_weights,
             "image_scale": self.image_scale,
             # The crop the model saw: data of any size is resampled to it (wins over the scale).
-            "target_size": list(self.image_size) if self.entries else self.target_size,
+            "target_size": crop if crop is not None else self.target_size,
             "depth_invalid": self.depth_invalid,
             "norm_stats": self.norm_stats,
             "train_target_mean": [float(v) for v in mean],
             "train_target_std": [float(v) for v in std],
-        }
-        return {
-            "datamodule_kwargs": kwargs,
-            **{k: kwargs[k] for k in ("norm_stats", "modalities", "window", "pair_rgb")},
-            "train_target_mean": kwargs["train_target_mean"],
-            "train_target_std": kwargs["train_target_std"],
-            "image_scale": self.image_scale,
-            "target_size": kwargs["target_size"],
-            "prep_config": dataclasses.asdict(self.prep_config),
-            "image_size": list(self.image_size) if self.entries else None,
+            "prep": prep,
+            "image_size": crop,
             "split": {
                 "train_sequences": list(self.train_sequences or self.train_sequences_requested),
                 "val_split": self.val_split,
@@ -775,13 +786,15 @@ class EgoMotionDataModule(L.LightningDataModule):
                 "val_blocks": self.val_blocks,
                 "seed": int(self.seed),
             },
-            "source": {
+            "origin": {
                 "source": self.source,
                 "root": None if self.root is None else str(self.root),
                 "preset": self.preset,
                 "synth_seed": int(self.synth_seed),
             },
         }
+        assert set(INPUT_ARGUMENTS) <= set(meta)
+        return meta
 
     def describe(self) -> str:
         """One-paragraph summary: source, sequences, samples per split, input size."""
