@@ -2,6 +2,11 @@
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
+import time
+
 import numpy as np
 import pytest
 
@@ -214,3 +219,67 @@ def test_kiss_icp_on_tiny_synthetic_world_accuracy(tiny_world, tmp_path):
     path = float(np.linalg.norm(np.diff(gt[:, :3, 3], axis=0), axis=1).sum())
     err = np.linalg.norm(T[:, :3, 3] - gt[:, :3, 3], axis=1)
     assert path > 0 and err.max() < 0.1 * path, (err.max(), path)
+
+
+# --------------------------------------------------------------------------- cache key, concurrency
+
+
+def test_cache_key_covers_every_scan_file(tmp_path):
+    cfg = kiss_icp_config()
+    root = tmp_path / "a"
+    write_kitti_sequence(root, "00", n_frames=5)
+    key = kiss_icp_cache_path(open_sequence(root, "00"), tmp_path, cfg).name
+    scan = root / "sequences" / "00" / "velodyne" / "000002.bin"
+    st = scan.stat()
+    os.utime(scan, ns=(st.st_atime_ns, st.st_mtime_ns + 1_000_000))  # same bytes, newer file
+    moved = kiss_icp_cache_path(open_sequence(root, "00"), tmp_path, cfg).name
+    assert moved != key
+    capped = kiss_icp_cache_path(open_sequence(root, "00"), tmp_path, cfg, max_frames=3).name
+    assert capped != moved
+
+
+def test_cached_max_frames_keeps_the_first_frames(toy_root, tmp_path):
+    seq = open_sequence(toy_root, "00")
+    full = kiss_icp_trajectory_cached(seq, tmp_path / "cache", max_range=60.0)
+    first4 = kiss_icp_trajectory_cached(seq, tmp_path / "cache", max_range=60.0, max_frames=4)
+    assert first4.shape == (4, 4, 4)
+    np.testing.assert_allclose(first4, full[:4], atol=1e-6)
+
+
+_WORKER = """
+import json, os, sys, time
+from egofusion.data.kitti import open_sequence
+from egofusion.evaluation import baselines
+real = baselines.run_kiss_icp
+def counted(*a, **k):
+    with open(sys.argv[3], "a") as f:
+        f.write(f"{os.getpid()}\\n")
+    return real(*a, **k)
+baselines.run_kiss_icp = counted
+start = float(sys.argv[4])
+while time.time() < start:
+    time.sleep(0.001)
+T = baselines.kiss_icp_trajectory_cached(open_sequence(sys.argv[1], "00"), sys.argv[2], max_range=60.0)
+print(json.dumps(T[-1].tolist()))
+"""
+
+
+def test_processes_started_together_run_kiss_icp_once(toy_root, tmp_path):
+    cache, marker = tmp_path / "cache", tmp_path / "runs.log"
+    start = time.time() + 4.0
+    procs = [
+        subprocess.Popen(
+            [sys.executable, "-c", _WORKER, str(toy_root), str(cache), str(marker), str(start)],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        for _ in range(3)
+    ]
+    outs = [p.communicate(timeout=120) for p in procs]
+    for p, (_, err) in zip(procs, outs, strict=True):
+        assert p.returncode == 0, err
+    last = {out.strip().splitlines()[-1] for out, _ in outs}
+    assert len(last) == 1  # all read the same file
+    assert len(marker.read_text().splitlines()) == 1
+    assert not list((cache / "baselines" / "kiss_icp").glob("*.tmp-*"))

@@ -141,3 +141,39 @@ def test_crop_layouts_are_views():
     assert chw[0, 153, 44] == 1 and chw[0, 152, 44] == 0
     with pytest.raises(ValueError, match="does not fit"):
         crop(np.zeros((100, 100)), box)
+
+
+# ---------------------------------------------------------------------------- resampling
+
+
+def test_resample_plan_scales_and_targets():
+    from egofusion.data.crop import resample_plan
+
+    native = resample_plan((1241, 376))
+    assert not native.resized and native.crop_box == (153, 44, 219, 1152)
+    q = resample_plan((1241, 376), image_scale=0.25)
+    assert q.size == (310, 94) and q.crop_size == (288, 55)
+    assert resample_plan((1242, 375), image_scale=0.25).size == (311, 94)  # half up, not even
+    assert eigen_crop_box((310, 94), crop_size=(288, 55))[2:] == (55, 288)
+    t = resample_plan((1226, 370), target_size=(144, 27))
+    assert t.crop_size == (144, 27) and t.sx == t.size[0] / 1226
+    with pytest.raises(ValueError, match="image_scale"):
+        resample_plan((1241, 376), image_scale=-1.0)
+
+
+def test_resize_image_shrinks_by_area_and_keeps_native():
+    from egofusion.data.crop import resize_image
+
+    img = np.kron(np.arange(12, dtype=np.uint8).reshape(3, 4), np.ones((2, 2), np.uint8))
+    assert resize_image(img, (8, 6)) is img
+    np.testing.assert_array_equal(resize_image(img, (4, 3)), np.arange(12).reshape(3, 4))
+
+
+def test_weights_digest_follows_contents(tmp_path):
+    from egofusion.data.flow import weights_digest
+
+    a = tmp_path / "a.pth"
+    a.write_bytes(b"1")
+    d1 = weights_digest(a)
+    a.write_bytes(b"2")
+    assert weights_digest(a) != d1 and weights_digest(tmp_path / "none.pth") is None
