@@ -15,7 +15,7 @@ defaults:
   - override /hydra/sweeper: egofusion_optuna
 
 # The value main() returns and the sweeper minimises.
-optimized_metric: val/score
+optimized_metric: ${monitor}
 
 hydra:
   # One folder per trial, named by its Optuna trial number (the sweeper sets job num = trial number) (see the dashboard or the trial's

@@ -2,6 +2,7 @@
 
 import math
 import os
+import time
 from pathlib import Path
 
 import hydra
@@ -25,6 +26,7 @@ def main(cfg: DictConfig) -> float | None:
         raise RuntimeError(f"injected failure for y={cfg.y}")
     if cfg.nan_when_y is not None and cfg.y == cfg.nan_when_y:
         return math.nan
+    time.sleep(cfg.sleep_s)  # long enough for concurrent sweeps to overlap
     value = (cfg.x - 2.0) ** 2 + cfg.y
     trial = current_trial()
     if cfg.prune is not None and trial is not None:

@@ -21,7 +21,7 @@ Two things go wrong when sweeps start together on one study, and :class:`StudyLo
    retried with backoff on integrity errors (for clients that don't take the lock).
 2. Counting the budget races: each sweep sees room for one more trial and both ask one. The
    sweeper counts and asks under the study lock: a transaction-level advisory lock on
-   PostgreSQL, an ``fcntl.flock`` on a ``.lock`` file next to the SQLite or journal file (which
+   PostgreSQL, an ``fcntl.flock`` on a ``.sweep-lock`` file next to the SQLite or journal file (which
    holds on NFSv4 and Lustre; not on every network file system). Other databases get no lock:
    their sweeps may overshoot ``n_trials`` by up to one batch per extra worker.
 """
@@ -143,9 +143,9 @@ class StudyLock:
         if url is None:
             self.kind = "process"
         elif url.startswith(JOURNAL):
-            self.kind, self._file = "file", Path(f"{_journal_path(url)}.lock")
+            self.kind, self._file = "file", Path(f"{_journal_path(url)}.sweep-lock")
         elif url.startswith(SQLITE) and _sqlite_path(url) is not None:
-            self.kind, self._file = "file", Path(f"{_sqlite_path(url)}.lock")
+            self.kind, self._file = "file", Path(f"{_sqlite_path(url)}.sweep-lock")
         elif _is_postgres(url):
             self.kind = "postgres"
         else:

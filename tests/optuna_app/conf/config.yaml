@@ -15,6 +15,8 @@ raise_when_y: null
 # report the objective as an intermediate value and prune when the pruner says so:
 # "raise" raises optuna.TrialPruned, "return" returns None
 prune: null
+# seconds each call sleeps before returning (so that concurrent sweeps overlap)
+sleep_s: 0.0
 
 hydra:
   sweeper:
