@@ -371,6 +371,21 @@ def test_datamodule_tiny_synthetic_world(tiny_cache_dir):
     frames = [int(f) for b in dm.test_dataloader() for f in b["frame"]]
     n09, n10 = len(dm.test_poses("09")), len(dm.test_poses("10"))
     assert frames == list(range(n09 - 1)) + list(range(n10 - 1))
+    assert dm.shared_raw_frames() == set()
+    # fusion=deepvo's 5-frame windows do not fit the tiny preset: one line saying what to change.
+    deepvo = EgoMotionDataModule(
+        source="synthetic",
+        preset="tiny",
+        cache_dir=str(tiny_cache_dir),
+        modalities=["rgb"],
+        window=5,
+        num_workers=0,
+        progress=False,
+    )
+    with pytest.warns(UserWarning, match="not in"), pytest.raises(ValueError) as err:
+        deepvo.setup("fit")
+    for key in ("fusion.window", "data.val_fraction", "00 (10 frames)", "01 (10 frames)"):
+        assert key in str(err.value)
 
 
 def test_datamodule_max_frames_per_sequence(root, tmp_path):
@@ -433,7 +448,7 @@ def test_window_without_samples_is_a_clear_error(root, tmp_path):
     with pytest.raises(ValueError, match="fusion.window") as err:
         dm.setup("fit")
     msg = str(err.value)
-    assert "data.val_fraction" in msg and "00 (6)" in msg and "01 (6)" in msg
+    assert "data.val_fraction" in msg and "00 (6 frames)" in msg and "01 (6 frames)" in msg
 
 
 # --------------------------------------------------------------------------- injection

@@ -616,14 +616,16 @@ class EgoMotionDataModule(L.LightningDataModule):
             if need and len(ds) == 0
         ]
         if empty:
-            lengths = ", ".join(f"{s} ({self.entries[s].n_frames})" for s in self.train_sequences)
+            lengths = ", ".join(
+                f"{s} ({self.entries[s].n_frames} frames)" for s in self.train_sequences
+            )
             unit = f"window of {self.window} frame pairs" if self.window > 1 else "frame pair"
             raise ValueError(
-                f"the {' and '.join(empty)} split holds no {unit}: the training sequences have "
-                f"{lengths} frames, data.val_split={self.val_split} holds out "
-                f"data.val_fraction={self.val_fraction} of each. Lower fusion.window "
-                f"(now {self.window}), change data.val_fraction, or use longer sequences "
-                "(data.preset=default, data.max_frames_per_sequence=null)"
+                f"no {unit} left for {' or '.join(empty)}: the training sequences are "
+                f"{lengths}, and data.val_split={self.val_split} holds out "
+                f"data.val_fraction={self.val_fraction} of each (at least one window). Lower "
+                f"fusion.window (now {self.window}), change data.val_fraction, or use longer "
+                "sequences (data.preset=default, data.max_frames_per_sequence=null)"
             )
         self.train_dataset, self.val_dataset = train, val
 
