@@ -138,3 +138,168 @@ def test_motion_statistics_full_length():
     assert abs(st["speed_mean"] - 8.2) < 0.5
     assert 35.0 < st["yaw_rate_max"] < 50.0
     assert abs(st["length_m"] - 3722) < 300
+
+
+def test_any_sequence_from_any_preset(tmp_path, capsys):
+    """Issue 11 item 10: tiny lists 5 sequences; others get the default preset's length scaled
+    to tiny's (10 frames); sequences without ground truth are refused in one line."""
+    assert [TINY.n_frames(f"{k:02d}") for k in range(11)] == [10] * 11
+    out = tmp_path / "any"
+    assert (
+        synth_main(["--preset", "tiny", "--out", str(out), "--sequences", "04", "--no-progress"])
+        == 0
+    )
+    assert len(read_times(out / "sequences" / "04" / "times.txt")) == 10
+    with pytest.raises(SystemExit):
+        synth_main(["--preset", "tiny", "--out", str(out), "--sequences", "10-11", "--no-progress"])
+    err = capsys.readouterr().err.strip().splitlines()[-1]
+    assert "cannot generate sequence(s) 11" in err and "00-10" in err
+
+
+def test_default_test_sequences_long_enough_for_kitti_metrics():
+    """Issue 10 item 3: 09 and 10 have >= 600 frames and >= 400 m of path at the default preset,
+    so t_rel / r_rel exist for at least 4 of KITTI's segment lengths (100, 200, ... m)."""
+    from egofusion.metrics.odometry import t_rel_r_rel
+
+    p = PRESETS["default"]
+    for seq in ("09", "10"):
+        assert p.n_frames(seq) >= 600
+        gt = generate_trajectory(seq, p.n_frames(seq), 0).T_w_cam0
+        assert motion_stats(gt)["length_m"] >= 400.0
+        pred = gt.copy()
+        pred[:, 0, 3] *= 1.01  # a 1 % error in x
+        t_rel, r_rel = t_rel_r_rel(gt, pred)[:2]
+        assert np.isfinite(t_rel) and np.isfinite(r_rel) and t_rel > 0
+
+
+def test_noise_is_part_of_the_world_identity(tmp_path):
+    p = _tiny_one("ident")
+    a = ensure_world(tmp_path, p, 0, progress=False)
+    b = ensure_world(tmp_path, p, 0, progress=False, sensor_noise="none")
+    assert a != b and a.name == "ident-seed0" and b.name == "ident-seed0-none"
+    assert is_complete(a, p, 0) and not is_complete(a, p, 0, sensor_noise="none")
+    assert is_complete(b, p, 0, sensor_noise="none")
+    rel = "sequences/04/velodyne/000001.bin"
+    assert (a / rel).read_bytes() != (b / rel).read_bytes()
+
+
+def _tiny_one(name: str):
+    """A one-sequence, four-frame world: cheap enough to build from several processes."""
+    from dataclasses import replace
+
+    return replace(TINY, name=name, sequences=("04",), frames={"04": 4})
+
+
+_RACE = """
+import sys, time
+from dataclasses import replace
+import egofusion.data.synth.world as w
+from egofusion.data.synth import PRESETS
+orig = w._build
+def counted(*a, **k):
+    print("BUILD", flush=True)
+    return orig(*a, **k)
+w._build = counted
+p = replace(PRESETS["tiny"], name="race", sequences=("04",), frames={"04": 4})
+while time.time() < float(sys.argv[2]):
+    time.sleep(0.005)
+out = w.ensure_world(sys.argv[1], p, 0, progress=False)
+print("INODE", (out / w.MANIFEST).stat().st_ino, flush=True)
+"""
+
+
+def test_concurrent_generation_builds_once(tmp_path):
+    """Issue 14 item 4: three processes ask for the same empty world at the same moment; all
+    succeed, one builds, the others wait and reuse it; no temporary folder is left."""
+    import subprocess
+    import sys
+    import time
+
+    start = time.time() + 4.0  # after every interpreter has imported
+    procs = [
+        subprocess.Popen(
+            [sys.executable, "-c", _RACE, str(tmp_path), str(start)],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )  # fmt: skip
+        for _ in range(3)
+    ]
+    outs = [p.communicate(timeout=120) for p in procs]
+    assert all(p.returncode == 0 for p in procs), [o[1][-2000:] for o in outs]
+    builds = sum(o[0].count("BUILD") for o in outs)
+    inodes = {
+        line.split()[1] for o in outs for line in o[0].splitlines() if line.startswith("INODE")
+    }
+    world = tmp_path / "synthetic" / "race-seed0"
+    assert builds == 1, outs
+    assert inodes == {str((world / MANIFEST).stat().st_ino)}
+    assert is_complete(world, _tiny_one("race"), 0)
+    assert not list(world.parent.glob(".race-seed0.tmp-*"))
+
+
+def _descendants(pid: int) -> set[int]:
+    """Pids of all live descendants of ``pid`` (from /proc)."""
+    children: dict[int, list[int]] = {}
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit():
+            try:
+                ppid = int((d / "stat").read_text().rsplit(")", 1)[1].split()[1])
+            except (OSError, IndexError, ValueError):
+                continue
+            children.setdefault(ppid, []).append(int(d.name))
+    out, todo = set(), [pid]
+    while todo:
+        for c in children.get(todo.pop(), []):
+            out.add(c)
+            todo.append(c)
+    return out
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = (Path("/proc") / str(pid) / "stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"
+
+
+@pytest.mark.skipif(not Path("/proc").is_dir(), reason="needs Linux /proc")
+def test_kill_9_leaves_no_orphans_and_rerun_completes(tmp_path):
+    """Issue 14 item 5: SIGKILL of egofusion-synth mid-generation; a few seconds later none of
+    its processes (render workers, resource tracker) is alive, no named semaphore of it is
+    left in /dev/shm, and a rerun completes (cleaning the dead writer's temporary folder)."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    shm = Path("/dev/shm")
+    sems_before = set(shm.glob("sem.mp-*")) if shm.is_dir() else set()
+    out = tmp_path / "killed"
+    cmd = [sys.executable, "-m", "egofusion.data.synth.cli", "--preset", "tiny", "--out",
+           str(out), "--sequences", "00,01", "--workers", "2", "--no-progress"]  # fmt: skip
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    kids: set[int] = set()
+    deadline = time.time() + 60
+    while time.time() < deadline:
+        kids |= _descendants(proc.pid)
+        if list(tmp_path.glob(".killed.tmp-*/sequences/*/image_2/*.png")):
+            break  # workers are rendering
+        time.sleep(0.05)
+    else:
+        pytest.fail("the generator never started rendering")
+    kids |= _descendants(proc.pid)
+    assert len(kids) >= 2, "expected render worker processes"
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    deadline = time.time() + 5
+    while time.time() < deadline and any(_alive(k) for k in kids):
+        time.sleep(0.1)
+    assert not [k for k in kids if _alive(k)], "orphans survived the generator"
+    if shm.is_dir():
+        assert not (set(shm.glob("sem.mp-*")) - sems_before), "leaked semaphores"
+    assert list(tmp_path.glob(".killed.tmp-*")), "the killed run left its temp folder"
+    assert synth_main(cmd[3:]) == 0
+    assert is_complete(out, "tiny", 0, ["00", "01"])
+    assert not list(tmp_path.glob(".killed.tmp-*"))

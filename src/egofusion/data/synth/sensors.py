@@ -335,13 +335,16 @@ def expose(
     bin_px = 1.0 / max(scale, 1e-6) ** 2  # native pixels averaged into one output pixel
     fw = noise.full_well_e * bin_px
     electrons = np.maximum(radiance, 0.0) * (exposure.time_s / noise.exposure_ref_s) * fw
-    sigma2 = np.zeros_like(electrons)
-    if noise.shot_noise:
-        sigma2 += electrons
-    sigma2 += noise.read_noise_e**2 * bin_px
-    electrons = np.minimum(electrons, fw)  # the well saturates before the read-out adds noise
-    electrons = electrons + np.sqrt(sigma2) * rng.standard_normal(electrons.shape)
-    return np.clip(exposure.analog_gain * electrons / fw, 0.0, 1.0)
+    if noise.shot_noise:  # Poisson, in its Gaussian form (tens of electrons and more)
+        electrons = electrons + np.sqrt(electrons) * rng.standard_normal(electrons.shape)
+    full = electrons >= fw  # the well saturates before the read-out adds its noise
+    electrons = np.minimum(electrons, fw)
+    read = noise.read_noise_e * np.sqrt(bin_px)
+    if read > 0:
+        electrons = electrons + read * rng.standard_normal(electrons.shape)
+    out = np.clip(exposure.analog_gain * electrons / fw, 0.0, 1.0)
+    out[full] = 1.0  # the ADC's white point sits at the full well: saturated pixels are white
+    return out
 
 
 def camera_rng(seed: int, seq_id: str, frame: int) -> np.random.Generator:
