@@ -41,7 +41,9 @@ def run_shared_study(storage: str, work: Path, *overrides: str, app="toy", n_tri
     command += ["--app", app, "--n-trials", str(n_trials), "--", *overrides]
     proc = subprocess.run(command, capture_output=True, text=True, timeout=1200)
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-6000:]
-    return json.loads(proc.stdout.strip().splitlines()[-1])
+    report = json.loads(proc.stdout.strip().splitlines()[-1])
+    print(report)  # wall time and trial counts, for the CI log (pytest -rA)
+    return report
 
 
 # --- unit tier ---------------------------------------------------------------------------
@@ -229,6 +231,7 @@ def test_train_sweep_prunes_trials_in_their_own_folders(tmp_path, tiny_cache_dir
     proc = subprocess.run(command, cwd=tmp_path, capture_output=True, text=True, env=env)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-6000:]
     trials = optuna.load_study(study_name="optuna", storage=db).trials
+    print({t.number: (t.state.name, t.intermediate_values) for t in trials})
     assert len(trials) == 3
     for t in trials:
         assert 0 in t.intermediate_values, t  # the pruning callback reported val/score
