@@ -110,6 +110,16 @@ def test_split_blocks_contiguous_guarded_and_seeded():
         split_blocks(9, 1.5, 0)
 
 
+@pytest.mark.parametrize("window", [1, 2, 3, 5])
+def test_split_blocks_never_leaks_and_always_holds_a_window(window):
+    for n_pairs in (9, 11, 23, 119):
+        for seed in range(100):
+            tr, va = split_blocks(n_pairs, 0.15, seed, window=window)
+            runs = np.split(va, np.flatnonzero(np.diff(va) != 1) + 1)
+            assert all(len(r) >= window for r in runs), (n_pairs, seed, va)
+            assert not {f for t in va for f in (t, t + 1)} & {f for t in tr for f in (t, t + 1)}
+
+
 # --------------------------------------------------------------------------- normalisation
 
 
