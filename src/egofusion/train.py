@@ -26,7 +26,7 @@ __all__ = ["main", "train"]
 def train(cfg: DictConfig) -> float:
     """Run one training job from a composed config; returns ``optimized_metric``."""
     from egofusion.training.module import NonFiniteLossError
-    from egofusion.training.pruning import make_pruning_callback
+    from egofusion.training.pruning import check_pruned, make_pruning_callback
 
     run_dir = _run_dir()
     pipeline.validate_config(cfg)
@@ -43,6 +43,7 @@ def train(cfg: DictConfig) -> float:
     except NonFiniteLossError as err:
         log.error("Stopped: %s", err)
         return math.inf
+    check_pruned(pruning)  # under DDP the callback only stops fit; this raises TrialPruned
     if not trainer.is_global_zero:
         return math.inf  # rank 0 tests and writes the outputs
     metrics = _test(cfg, trainer, module, datamodule, run_dir)
