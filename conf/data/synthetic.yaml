@@ -23,7 +23,7 @@ val_fraction: 0.15
 val_blocks: 3
 # Any non-empty subset of [rgb, flow, depth] (fusion=deepvo sets [rgb]). [rgb] alone reads
 # frames t and t+1 (pair_rgb is implied): a single frame holds no motion.
-modalities: ${oc.select:fusion.input_modalities,[rgb,flow,depth]}
+modalities: [rgb, flow, depth]
 batch_size: 12
 num_workers: 0
 pin_memory: false
@@ -41,9 +41,10 @@ color_jitter: {brightness: 0.2, contrast: 0.2, saturation: 0.2}
 # A sequence without a modality (no velodyne, as KITTI 03): skip it, or error.
 missing_modality: skip
 max_frames_per_sequence: null
-# Set by sequence models (fusion=deepvo); frame models use windows of 1.
-window: ${oc.select:fusion.window,1}
-pair_rgb: ${oc.select:fusion.pair_rgb,false}
+# Samples per item: frame models use 1; fusion=deepvo sets 5 (and its fusion.window follows).
+window: 1
+# Serve frame t+1 as "rgb_next" (fusion=deepvo sets it; implied by modalities=[rgb]).
+pair_rgb: false
 seed: ${seed}
 # Set by eval.py from a checkpoint (EgoMotionDataModule.checkpoint_metadata): the training
 # normalisation and target statistics, so no training sequence is opened to recompute them.

@@ -312,7 +312,7 @@ class EgoMotionDataModule(L.LightningDataModule):
                 f"{list(MODALITIES)}"
             )
         if window < 1:
-            raise ValueError(f"data.window={window} (fusion.window): must be >= 1")
+            raise ValueError(f"data.window={window}: must be >= 1 (fusion.window follows it)")
         if batch_size < 1:
             raise ValueError(f"data.batch_size={batch_size}: must be >= 1")
         _check_fraction(val_fraction)
@@ -522,8 +522,9 @@ class EgoMotionDataModule(L.LightningDataModule):
             if short:
                 raise ValueError(
                     f"test sequence {', '.join(short)} has "
-                    f"{self.entries[short[0]].n_frames} frames, fewer than fusion.window + 1 = "
-                    f"{self.window + 1}: lower fusion.window or drop it from data.test_sequences"
+                    f"{self.entries[short[0]].n_frames} frames, fewer than data.window + 1 = "
+                    f"{self.window + 1}: lower data.window (fusion.window follows it) or drop "
+                    "the sequence from data.test_sequences"
                 )
 
     @staticmethod
@@ -624,7 +625,8 @@ class EgoMotionDataModule(L.LightningDataModule):
                 f"no {unit} left for {' or '.join(empty)}: the training sequences are "
                 f"{lengths}, and data.val_split={self.val_split} holds out "
                 f"data.val_fraction={self.val_fraction} of each (at least one window). Lower "
-                f"fusion.window (now {self.window}), change data.val_fraction, or use longer "
+                f"data.window (now {self.window}; fusion.window follows it), change "
+                "data.val_fraction, or use longer "
                 "sequences (data.preset=default, data.max_frames_per_sequence=null)"
             )
         self.train_dataset, self.val_dataset = train, val
