@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import os
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -30,3 +32,83 @@ def tiny_cache_dir(tmp_path_factory, tiny_world) -> Path:
     (cache / "synthetic").mkdir()
     (cache / "synthetic" / "tiny-seed0").symlink_to(tiny_world, target_is_directory=True)
     return cache
+
+
+# --------------------------------------------------------------------------- runs of the apps
+# The overrides that shrink a run to seconds; also a config users can pick: `+debug=tiny`.
+TINY_OVERRIDES = (
+    "data.preset=tiny",
+    "data.batch_size=4",
+    "data.num_workers=0",
+    "data.persistent_workers=false",
+    "trainer.max_epochs=2",
+    "trainer.limit_train_batches=2",
+    "trainer.limit_val_batches=1",
+    "trainer.log_every_n_steps=1",
+)
+
+
+def _tiny_overrides(cache_dir: Path, run_dir: Path) -> list[str]:
+    return [*TINY_OVERRIDES, f"data.cache_dir={cache_dir}", f"hydra.run.dir={run_dir}"]
+
+
+def _run_app(
+    overrides: list[str], cwd: Path, script: str = "train.py", expect_rc: int | None = 0
+) -> subprocess.CompletedProcess:
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    proc = subprocess.run(
+        [sys.executable, str(REPO / script), *overrides],
+        cwd=cwd,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=900,
+    )
+    if expect_rc is not None:
+        assert proc.returncode == expect_rc, proc.stdout[-3000:] + proc.stderr[-6000:]
+    return proc
+
+
+@pytest.fixture(scope="session")
+def tiny_overrides():
+    """``tiny_overrides(cache_dir, run_dir)``: command-line overrides of a seconds-long run."""
+    return _tiny_overrides
+
+
+@pytest.fixture(scope="session")
+def run_train():
+    """``run_train(overrides, cwd, script="train.py", expect_rc=0)``: run an app of the repo."""
+    return _run_app
+
+
+@pytest.fixture(scope="module")
+def tiny_run(tiny_cache_dir, tmp_path_factory) -> Path:
+    """One tiny training run (2 epochs), shared by the tests of a module."""
+    work = tmp_path_factory.mktemp("e2e")
+    run_dir = work / "run"
+    _run_app(_tiny_overrides(tiny_cache_dir, run_dir), cwd=work)
+    return run_dir
+
+
+def compose_config(overrides: list[str], config_name: str = "config", output_dir: Path | None = None):
+    """The composed app config (as train.py sees it), with Hydra's runtime config set."""
+    from hydra import compose, initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+    from hydra.core.hydra_config import HydraConfig
+    from omegaconf import open_dict
+
+    from egofusion.config_path import CONFIG_DIR
+
+    GlobalHydra.instance().clear()
+    with initialize_config_dir(config_dir=CONFIG_DIR, version_base="1.3"):
+        cfg = compose(config_name, overrides=overrides, return_hydra_config=True)
+    with open_dict(cfg):
+        cfg.hydra.runtime.output_dir = str(output_dir or Path.cwd())
+    HydraConfig.instance().set_config(cfg)
+    return cfg
+
+
+@pytest.fixture
+def compose():
+    """``compose(overrides, config_name="config", output_dir=None)`` -> the composed config."""
+    return compose_config

@@ -4,51 +4,10 @@ resume from a checkpoint, and bit-identical metrics in deterministic mode."""
 from __future__ import annotations
 
 import json
-import os
-import subprocess
-import sys
-from pathlib import Path
 
 import pytest
 
-REPO = Path(__file__).resolve().parents[1]
-
-
-def tiny_overrides(cache_dir: Path, run_dir: Path) -> list[str]:
-    return [
-        "data.preset=tiny",
-        f"data.cache_dir={cache_dir}",
-        "data.batch_size=4",
-        "data.num_workers=0",
-        "data.persistent_workers=false",
-        "trainer.max_epochs=2",
-        "trainer.limit_train_batches=2",
-        "trainer.limit_val_batches=1",
-        "trainer.log_every_n_steps=1",
-        f"hydra.run.dir={run_dir}",
-    ]
-
-
-def run_train(overrides: list[str], cwd: Path) -> subprocess.CompletedProcess:
-    env = dict(os.environ, PYTHONUNBUFFERED="1")
-    proc = subprocess.run(
-        [sys.executable, str(REPO / "train.py"), *overrides],
-        cwd=cwd,
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=600,
-    )
-    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-6000:]
-    return proc
-
-
-@pytest.fixture(scope="module")
-def tiny_run(tiny_cache_dir, tmp_path_factory) -> Path:
-    work = tmp_path_factory.mktemp("e2e")
-    run_dir = work / "run"
-    run_train(tiny_overrides(tiny_cache_dir, run_dir), cwd=work)
-    return run_dir
+pytestmark = pytest.mark.e2e
 
 
 def test_tiny_run_writes_every_output(tiny_run):
@@ -79,11 +38,33 @@ def test_checkpoint_carries_the_resolved_config(tiny_run):
     ckpt = torch.load(
         tiny_run / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=False
     )
-    assert ckpt["egofusion_config"]["data"]["preset"] == "tiny"
-    assert ckpt["egofusion_config"]["optimizer"]["lr"] == pytest.approx(1e-4)
+    block = ckpt["egofusion"]
+    assert block["config"]["data"]["preset"] == "tiny"
+    assert block["config"]["optimizer"]["lr"] == pytest.approx(1e-4)
+    assert block["val_history"] and "score" in block["val_history"][-1]
 
 
-def test_resume_continues_epochs_optimizer_and_scheduler(tiny_run, tiny_cache_dir, tmp_path):
+def test_summary_json_names_the_optimized_metric_and_best_epoch(tiny_run):
+    summary = json.loads((tiny_run / "summary.json").read_text())
+    assert summary["optimized_metric"] == "val/score"
+    assert summary["best_epoch"] in (0, 1)
+    val = summary["val"]
+    assert val["score"] == pytest.approx(val["rpe_trans"] + val["rpe_rot"])
+    assert summary["value"] == pytest.approx(val["score"])
+
+
+def test_best_checkpoint_is_weights_only_and_last_is_full(tiny_run):
+    import torch
+
+    best = torch.load(tiny_run / "checkpoints" / "best.ckpt", map_location="cpu", weights_only=False)
+    last = torch.load(tiny_run / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=False)
+    assert "optimizer_states" not in best and "optimizer_states" in last
+    assert best["egofusion"]["config"]["data"]["preset"] == "tiny"
+
+
+def test_resume_continues_epochs_optimizer_and_scheduler(
+    tiny_run, tiny_cache_dir, tmp_path, tiny_overrides, run_train
+):
     import torch
 
     first = torch.load(
@@ -109,7 +90,9 @@ def test_resume_continues_epochs_optimizer_and_scheduler(tiny_run, tiny_cache_di
     )
 
 
-def test_same_seed_deterministic_mode_gives_identical_metrics(tiny_cache_dir, tmp_path):
+def test_same_seed_deterministic_mode_gives_identical_metrics(
+    tiny_cache_dir, tmp_path, tiny_overrides, run_train
+):
     results = []
     for name in ("a", "b"):
         run_dir = tmp_path / name
@@ -127,7 +110,7 @@ def test_same_seed_deterministic_mode_gives_identical_metrics(tiny_cache_dir, tm
     assert results[0] == results[1]
 
 
-def test_nan_loss_stops_with_a_clear_message(tiny_cache_dir, tmp_path):
+def test_nan_loss_stops_with_a_clear_message(tiny_cache_dir, tmp_path, tiny_overrides, run_train):
     run_dir = tmp_path / "nan"
     proc = run_train([*tiny_overrides(tiny_cache_dir, run_dir), "loss.w_tr=nan"], cwd=tmp_path)
     log = (run_dir / "train.log").read_text() + proc.stderr
@@ -135,23 +118,106 @@ def test_nan_loss_stops_with_a_clear_message(tiny_cache_dir, tmp_path):
     assert not (run_dir / "metrics.json").exists()
 
 
-def test_main_returns_inf_for_a_non_finite_loss(tiny_cache_dir, tmp_path):
-    from hydra import compose, initialize_config_dir
-    from hydra.core.global_hydra import GlobalHydra
-    from hydra.core.hydra_config import HydraConfig
-    from omegaconf import open_dict
+def test_main_returns_inf_for_a_non_finite_loss(tiny_cache_dir, tmp_path, tiny_overrides, compose):
+    from egofusion.train import train
 
-    from egofusion.train import CONFIG_DIR, train
-
-    GlobalHydra.instance().clear()
-    with initialize_config_dir(config_dir=CONFIG_DIR, version_base="1.3"):
-        cfg = compose(
-            "config",
-            overrides=[o for o in tiny_overrides(tiny_cache_dir, tmp_path) if "hydra." not in o]
-            + ["loss.w_tr=nan", "encoder=test_tiny"],
-            return_hydra_config=True,
-        )
-    with open_dict(cfg):
-        cfg.hydra.runtime.output_dir = str(tmp_path)
-    HydraConfig.instance().set_config(cfg)
+    cfg = compose(
+        [o for o in tiny_overrides(tiny_cache_dir, tmp_path) if "hydra." not in o]
+        + ["loss.w_tr=nan", "encoder=test_tiny"],
+        output_dir=tmp_path,
+    )
     assert train(cfg) == float("inf")
+
+
+def test_fast_dev_run_completes_and_evaluates_what_was_predicted(
+    tiny_cache_dir, tmp_path, tiny_overrides, run_train
+):
+    run_dir = tmp_path / "fdr"
+    proc = run_train(
+        [
+            *tiny_overrides(tiny_cache_dir, run_dir),
+            "++trainer.fast_dev_run=true",
+            "encoder=test_tiny",
+            "evaluation.baselines=[mean_motion,kiss_icp]",
+        ],
+        cwd=tmp_path,
+    )
+    assert "truncated test batches" in proc.stderr + (run_dir / "train.log").read_text()
+
+
+def test_max_frames_per_sequence_caps_the_baselines_too(
+    tiny_cache_dir, tmp_path, tiny_overrides, run_train
+):
+    run_dir = tmp_path / "capped"
+    run_train(
+        [
+            *tiny_overrides(tiny_cache_dir, run_dir),
+            "data.max_frames_per_sequence=6",
+            "encoder=test_tiny",
+            "trainer.max_epochs=1",
+        ],
+        cwd=tmp_path,
+    )
+    metrics = json.loads((run_dir / "metrics.json").read_text())
+    assert {"fusion", "mean_motion", "kiss_icp"} <= set(metrics)
+    rows = (run_dir / "predictions" / "09.txt").read_text().splitlines()
+    assert len(rows) == 6
+
+
+def test_a_model_trained_briefly_beats_mean_motion_on_its_training_frames(tiny_cache_dir, tmp_path):
+    """Fails if the model does not learn: a short fit on the tiny world's sequence 00 must
+    predict those training pairs clearly better than the mean motion does."""
+    import lightning.pytorch as pl
+    import numpy as np
+    import torch
+
+    from egofusion.data.datamodule import EgoMotionDataModule
+    from egofusion.models.encoders import build_encoder
+    from egofusion.models.fusion import IntermediateFusion
+    from egofusion.models.heads import PerDofHeads
+    from egofusion.models.loss import PoseLoss
+    from egofusion.training.module import EgomotionModule, pose_errors
+
+    pl.seed_everything(0, workers=True, verbose=False)
+    dm = EgoMotionDataModule(
+        source="synthetic",
+        preset="tiny",
+        cache_dir=str(tiny_cache_dir),
+        train_sequences=["00", "01"],
+        test_sequences=["09"],
+        batch_size=4,
+        progress=False,
+        color_jitter={},
+    )
+    dm.setup("fit")
+    network = IntermediateFusion(
+        modalities=["rgb", "flow", "depth"],
+        encoder=lambda in_channels: build_encoder("small_cnn", in_channels=in_channels),
+        head=lambda in_features: PerDofHeads(in_features, hidden=(64,), dropout=0.0),
+    )
+    module = EgomotionModule(
+        model=network,
+        loss=PoseLoss(w_tr=1.0, w_rt=10.0),
+        optimizer=lambda params: torch.optim.AdamW(params, lr=3e-3),
+    )
+    trainer = pl.Trainer(
+        max_epochs=20,
+        accelerator="cpu",
+        logger=False,
+        enable_checkpointing=False,
+        enable_progress_bar=False,
+        enable_model_summary=False,
+        limit_val_batches=0,
+    )
+    trainer.fit(module, train_dataloaders=dm.train_dataloader())
+    module.eval()
+    errors, baseline = [], []
+    mean = torch.as_tensor(dm.train_target_mean, dtype=torch.float32)
+    with torch.no_grad():
+        for batch in dm._loader(dm.train_dataset, shuffle=False):
+            pred = module(batch).pose
+            errors.append(pose_errors(pred, batch["target"])[0])
+            baseline.append(pose_errors(mean.expand_as(batch["target"]), batch["target"])[0])
+    model_err = float(torch.cat(errors).mean())
+    mean_err = float(torch.cat(baseline).mean())
+    assert np.isfinite(model_err) and model_err < 0.5 * mean_err, (model_err, mean_err)

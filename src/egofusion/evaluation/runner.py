@@ -145,9 +145,11 @@ def write_evaluation(
             gt[seq], preds, plot_dir / f"trajectory_{seq}.png", title=f"Sequence {seq}"
         )
         figures[f"rpe_{seq}"] = plots.plot_rpe_over_time(
-            gt[seq], preds, plot_dir / f"rpe_{seq}.png"
+            gt[seq], preds, plot_dir / f"rpe_{seq}.png", title=f"Sequence {seq}: RPE per frame"
         )
-    figures["boxplots"] = plots.plot_metric_boxplots(metrics, plot_dir / "boxplots.png")
+    figures["boxplots"] = plots.plot_metric_boxplots(
+        metrics, plot_dir / "boxplots.png", gt=gt, trajectories=trajectories
+    )
     import matplotlib.pyplot as plt
 
     for tag, fig in figures.items():
