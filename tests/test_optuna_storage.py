@@ -175,8 +175,11 @@ def test_trial_folders_are_numbered_by_trial_when_duplicates_are_skipped(tmp_pat
     assert [t.state for t in trials] == [TrialState.COMPLETE] * 6
     ran = [t for t in trials if "duplicate_of" not in t.user_attrs]
     skipped = [t for t in trials if "duplicate_of" in t.user_attrs]
-    # With 3 values in 6 trials of batches of 3, some trial is skipped before a later one runs.
-    assert skipped and any(s.number < max(r.number for r in ran) for s in skipped)
+    # Batches of 3 trials (0-2, 3-5): some batch skips a trial and then runs a later one, where
+    # launching the batch as consecutive job numbers would shift that trial's folder.
+    assert any(
+        s.number < r.number and s.number // 3 == r.number // 3 for s in skipped for r in ran
+    ), [(t.number, t.params) for t in trials]
     folders = sorted(p.name for p in (tmp_path / "multirun").glob("trial_*"))
     assert folders == sorted(f"trial_{t.number}" for t in ran)
     for t in ran:
@@ -224,22 +227,23 @@ def test_train_sweep_prunes_trials_in_their_own_folders(tmp_path, tiny_cache_dir
         f"hydra.sweeper.storage={db}",
         "hydra.sweeper.n_trials=3",
         f"hydra.sweep.dir={tmp_path}/multirun",
-        # Prunes a trial whose first-epoch val/score exceeds 0.5 (the tiny runs score ~1).
-        "hydra.sweeper.pruner={_target_:optuna.pruners.ThresholdPruner,upper:0.5}",
+        # Prunes at the first validation whose val/score exceeds 0 (the tiny runs score ~0.7):
+        # every trial, deterministically, one epoch before its end (max_epochs=2).
+        "hydra.sweeper.pruner={_target_:optuna.pruners.ThresholdPruner,upper:0.0}",
     ]
     env = dict(os.environ, OMP_NUM_THREADS="1", PYTHONUNBUFFERED="1")
     proc = subprocess.run(command, cwd=tmp_path, capture_output=True, text=True, env=env)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-6000:]
     trials = optuna.load_study(study_name="optuna", storage=db).trials
     print({t.number: (t.state.name, t.intermediate_values) for t in trials})
-    assert len(trials) == 3
+    assert [t.state for t in trials] == [TrialState.PRUNED] * 3
     for t in trials:
-        assert 0 in t.intermediate_values, t  # the pruning callback reported val/score
-        expected = TrialState.PRUNED if t.intermediate_values[0] > 0.5 else TrialState.COMPLETE
-        assert t.state == expected, t
+        # The pruning callback reported val/score once, at epoch 0, then training stopped.
+        assert list(t.intermediate_values) == [0] and t.intermediate_values[0] > 0, t
+        assert "epoch 0" in t.user_attrs["prune_reason"]
         if "duplicate_of" not in t.user_attrs:
-            assert Path(t.user_attrs["output_dir"]).name == f"trial_{t.number}"
-            assert Path(t.user_attrs["output_dir"]).is_dir()
+            folder = Path(t.user_attrs["output_dir"])
+            assert folder == tmp_path / "multirun" / f"trial_{t.number}" and folder.is_dir()
     results = OmegaConf.load(tmp_path / "multirun" / "optimization_results.yaml")
     assert sorted(results.trials_run_here) == [
         t.number for t in trials if "duplicate_of" not in t.user_attrs

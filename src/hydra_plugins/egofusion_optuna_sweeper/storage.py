@@ -21,9 +21,10 @@ Two things go wrong when sweeps start together on one study, and :class:`StudyLo
    retried with backoff on integrity errors (for clients that don't take the lock).
 2. Counting the budget races: each sweep sees room for one more trial and both ask one. The
    sweeper counts and asks under the study lock: a transaction-level advisory lock on
-   PostgreSQL, an ``fcntl.flock`` on a ``.sweep-lock`` file next to the SQLite or journal file (which
-   holds on NFSv4 and Lustre; not on every network file system). Other databases get no lock:
-   their sweeps may overshoot ``n_trials`` by up to one batch per extra worker.
+   PostgreSQL, an ``fcntl.flock`` on ``<file>.sweep-lock`` next to the SQLite or journal file
+   (not ``<file>.lock``: Optuna's journal takes that name for its own lock). flock holds on
+   NFSv4 and Lustre, not on every network file system. Other databases get no lock: their sweeps
+   may overshoot ``n_trials`` by up to one batch per extra worker.
 """
 
 from __future__ import annotations
