@@ -90,7 +90,9 @@ def tiny_run(tiny_cache_dir, tmp_path_factory) -> Path:
     return run_dir
 
 
-def compose_config(overrides: list[str], config_name: str = "config", output_dir: Path | None = None):
+def compose_config(
+    overrides: list[str], config_name: str = "config", output_dir: Path | None = None
+):
     """The composed app config (as train.py sees it), with Hydra's runtime config set."""
     from hydra import compose, initialize_config_dir
     from hydra.core.global_hydra import GlobalHydra

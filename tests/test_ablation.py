@@ -22,6 +22,8 @@ from hydra.core.global_hydra import GlobalHydra
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, open_dict
 
+pytestmark = pytest.mark.e2e
+
 CONF = Path(__file__).resolve().parents[1] / "conf"
 
 MODALITY_SETS: list[tuple[str, ...]] = [
@@ -237,7 +239,7 @@ def single_thread():
 
 @pytest.fixture(scope="module")
 def datamodules(tiny_cache_dir, tmp_path_factory):
-    from egofusion.train import build_datamodule
+    from egofusion.pipeline import build_datamodule
 
     built: dict[tuple[str, ...], object] = {}
     out = tmp_path_factory.mktemp("ablation_dm")
@@ -266,7 +268,7 @@ def datamodules(tiny_cache_dir, tmp_path_factory):
 def test_ablation_cell_trains(modalities, overrides, datamodules, tiny_cache_dir, tmp_path):
     import lightning.pytorch as pl
 
-    from egofusion.train import build_module
+    from egofusion.pipeline import build_module
 
     cfg = compose_cfg([*tiny_data_overrides(tiny_cache_dir), *overrides], tmp_path)
     assert tuple(cfg.fusion.modalities) == modalities
@@ -309,7 +311,7 @@ def test_every_encoder_trains_in_intermediate_fusion(name, datamodules, tiny_cac
     import lightning.pytorch as pl
 
     from egofusion.models.encoders import available_encoders, build_encoder
-    from egofusion.train import build_module
+    from egofusion.pipeline import build_module
 
     assert name in available_encoders()
     # The registry's generic build_encoder config with another name covers encoders that have
@@ -367,7 +369,7 @@ def _missing_cfg(tiny_cache_dir, tmp_path, policy: str, modalities=ALL):
 
 def test_missing_depth_error_names_the_sequence(tiny_cache_dir, tmp_path):
     from egofusion.data.cache import MissingModality
-    from egofusion.train import build_datamodule
+    from egofusion.pipeline import build_datamodule
 
     dm = build_datamodule(_missing_cfg(tiny_cache_dir, tmp_path, "error"))
     with pytest.raises(MissingModality, match=r"sequence 03 .*velodyne.*depth"):
@@ -378,7 +380,7 @@ def test_missing_depth_skip_warns_and_never_serves_zeros(tiny_cache_dir, tmp_pat
     import lightning.pytorch as pl
 
     from egofusion.data.kitti import MissingLidarWarning
-    from egofusion.train import build_datamodule, build_module
+    from egofusion.pipeline import build_datamodule, build_module
 
     cfg = _missing_cfg(tiny_cache_dir, tmp_path, "skip")
     dm = build_datamodule(cfg)
@@ -408,7 +410,7 @@ def test_missing_depth_skip_warns_and_never_serves_zeros(tiny_cache_dir, tmp_pat
 
 def test_sequence_without_depth_is_kept_when_depth_is_not_requested(tiny_cache_dir, tmp_path):
     from egofusion.data.datasets import FrameDataset
-    from egofusion.train import build_datamodule
+    from egofusion.pipeline import build_datamodule
 
     dm = build_datamodule(_missing_cfg(tiny_cache_dir, tmp_path, "error", ("rgb", "flow")))
     with warnings.catch_warnings():

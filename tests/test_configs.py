@@ -15,6 +15,9 @@ GROUPS = [
     "data",
     "encoder",
     "fusion",
+    "head",
+    "loss",
+    "callbacks",
     "optimizer",
     "scheduler",
     "trainer",
@@ -66,13 +69,47 @@ def test_top_level_groups_and_fixed_keys():
     [(g, o) for g in GROUPS if g not in ("experiment", "hparams_search") for o in options(g)],
 )
 def test_every_option_composes(group, option, tmp_path):
-    overrides = [f"{group}={option}"]
-    if group == "data" and option == "kitti":
-        overrides.append(f"data.root={tmp_path}")
-    cfg = compose_cfg(overrides, tmp_path)
+    """Each option composes, resolves, and builds what it configures."""
+    import hydra
+    import torch
     from omegaconf import OmegaConf
 
+    from egofusion import pipeline
+
+    overrides = [f"{group}={option}"] if group != "head" else [f"head@fusion.head={option}"]
+    if group == "data" and option == "kitti":
+        from egofusion.testing.kitti_fixture import write_kitti_sequence
+
+        write_kitti_sequence(tmp_path, seq_id="00", n_frames=3)
+        overrides.append(f"data.root={tmp_path}")
+    if group in ("fusion", "head"):
+        overrides.append("encoder=test_tiny")
+    cfg = compose_cfg(overrides, tmp_path)
     OmegaConf.to_container(cfg, resolve=True)  # every interpolation resolves
+    if group == "data":
+        assert pipeline.build_datamodule(cfg) is not None
+    elif group == "encoder":
+        assert hydra.utils.instantiate(cfg.encoder)(in_channels=3).out_features > 0
+    elif group in ("fusion", "head"):
+        assert isinstance(pipeline.build_network(cfg), torch.nn.Module)
+    elif group == "loss":
+        assert hydra.utils.instantiate(cfg.loss) is not None
+    elif group == "callbacks":
+        assert isinstance(pipeline.build_callbacks(cfg), list)
+    elif group == "optimizer":
+        assert isinstance(
+            hydra.utils.instantiate(cfg.optimizer)(params=[torch.nn.Parameter(torch.zeros(1))]),
+            torch.optim.Optimizer,
+        )
+    elif group == "scheduler" and cfg.get("scheduler"):
+        opt = torch.optim.SGD([torch.nn.Parameter(torch.zeros(1))], lr=0.1)
+        assert hydra.utils.instantiate(cfg.scheduler)(optimizer=opt) is not None
+    elif group == "trainer":
+        if cfg.trainer.accelerator == "gpu" and not torch.cuda.is_available():
+            pytest.skip("needs a CUDA GPU to build")
+        assert pipeline.build_trainer(cfg, tmp_path, callbacks=[], logger=False) is not None
+    elif group == "logger":
+        assert pipeline.build_logger(cfg) is not None
 
 
 @pytest.mark.parametrize("option", options("experiment"))
@@ -117,7 +154,7 @@ def test_fusion_models_build_from_config(fusion, tmp_path):
 
 
 def test_module_builds_with_optimizer_and_scheduler(tmp_path):
-    from egofusion.train import build_module
+    from egofusion.pipeline import build_module
 
     cfg = compose_cfg(["encoder=test_tiny", "optimizer=sgd"], tmp_path)
     module = build_module(cfg)

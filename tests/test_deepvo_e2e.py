@@ -17,21 +17,25 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import test_train_e2e as e2e
+
+pytestmark = pytest.mark.e2e
 
 REPO = Path(__file__).resolve().parents[1]
-CONF = REPO / "conf"
 METRIC_KEYS = {"t_rel", "r_rel", "ate", "rpe_trans", "rpe_rot"}
-DEEPVO_SMALL = ["fusion=deepvo", "fusion.window=2", "fusion.lstm_hidden=32", "fusion.width=0.25"]
-
-
-def tiny_overrides(cache_dir: Path, run_dir: Path) -> list[str]:
-    # kiss_icp is covered by test_train_e2e; mean_motion is the baseline checked here.
-    return [*e2e.tiny_overrides(cache_dir, run_dir), "evaluation.baselines=[mean_motion]"]
+DEEPVO_SMALL = ["fusion=deepvo", "data.window=2", "fusion.lstm_hidden=32", "fusion.width=0.25"]
 
 
 @pytest.fixture(scope="module")
-def deepvo_run(tiny_cache_dir, tmp_path_factory) -> Path:
+def deepvo_overrides(tiny_overrides):
+    # kiss_icp is covered by test_train_e2e; mean_motion is the baseline checked here.
+    return lambda cache_dir, run_dir: [
+        *tiny_overrides(cache_dir, run_dir),
+        "evaluation.baselines=[mean_motion]",
+    ]
+
+
+@pytest.fixture(scope="module")
+def deepvo_run(tiny_cache_dir, tmp_path_factory, deepvo_overrides) -> Path:
     work = tmp_path_factory.mktemp("deepvo_e2e")
     run_dir = work / "run"
     # One intra-op thread: with tiny tensors on a shared 2-core box, two OpenMP threads mostly
@@ -42,7 +46,7 @@ def deepvo_run(tiny_cache_dir, tmp_path_factory) -> Path:
             sys.executable,
             str(REPO / "train.py"),
             *DEEPVO_SMALL,
-            *tiny_overrides(tiny_cache_dir, run_dir),
+            *deepvo_overrides(tiny_cache_dir, run_dir),
         ],
         cwd=work,
         env=env,
@@ -91,30 +95,22 @@ def test_deepvo_checkpoint_and_config(deepvo_run):
     ckpt = torch.load(
         deepvo_run / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=False
     )
-    assert ckpt["egofusion_config"]["fusion"]["lstm_hidden"] == 32
+    assert ckpt["egofusion"]["config"]["fusion"]["lstm_hidden"] == 32
     assert any(k.startswith("model.lstm.") for k in ckpt["state_dict"])
 
 
-def test_deepvo_windows_from_the_composed_config(tiny_cache_dir, tmp_path):
+def test_deepvo_windows_from_the_composed_config(
+    tiny_cache_dir, tmp_path, deepvo_overrides, compose
+):
     """In process, fast: the composed config's data module serves what DeepVO consumes, and
     the test windows cover every frame pair of a test sequence (RGB only: all DeepVO needs)."""
     import torch
-    from hydra import compose, initialize_config_dir
-    from hydra.core.global_hydra import GlobalHydra
-    from hydra.core.hydra_config import HydraConfig
-    from omegaconf import open_dict
 
-    from egofusion.train import build_datamodule, build_module, model_name
+    from egofusion.pipeline import build_datamodule, build_module, method_name
 
-    overrides = [*DEEPVO_SMALL, *tiny_overrides(tiny_cache_dir, tmp_path)[:-1]]
-    overrides += ["data.modalities=[rgb]"]
-    GlobalHydra.instance().clear()
-    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
-        cfg = compose("config", overrides=overrides, return_hydra_config=True)
-    with open_dict(cfg):
-        cfg.hydra.runtime.output_dir = str(tmp_path)
-    HydraConfig.instance().set_config(cfg)
-    assert model_name(cfg) == "deepvo"
+    overrides = [*DEEPVO_SMALL, *deepvo_overrides(tiny_cache_dir, tmp_path)]
+    overrides = [o for o in overrides if not o.startswith("hydra.")]
+    cfg = compose(overrides, output_dir=tmp_path)
     dm = build_datamodule(cfg)
     dm.setup("fit")
     # RGB only, so sequence 03 (no LiDAR) is not lost for lack of depth.
@@ -130,6 +126,7 @@ def test_deepvo_windows_from_the_composed_config(tiny_cache_dir, tmp_path):
                 covered.update(range(f0, f0 + 2))
         assert covered == set(range(n_pairs)), seq
     module = build_module(cfg)
+    assert method_name(module.model) == "deepvo"
     module.eval()
     with torch.no_grad():
         out = module(batch)

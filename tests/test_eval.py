@@ -3,11 +3,16 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
-from test_train_e2e import REPO, run_train, tiny_overrides
+import pytest
+
+pytestmark = pytest.mark.e2e
+
+REPO = Path(__file__).resolve().parents[1]
 
 
-def test_eval_checkpoint_with_degradations(tiny_cache_dir, tmp_path):
+def test_eval_checkpoint_with_degradations(tiny_cache_dir, tmp_path, tiny_overrides, run_train):
     train_dir = tmp_path / "train"
     run_train(
         [

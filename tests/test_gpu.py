@@ -6,12 +6,11 @@ import json
 
 import pytest
 import torch
-from test_train_e2e import run_train, tiny_overrides
 
 pytestmark = pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA GPU")
 
 
-def test_tiny_run_on_gpu_bf16_channels_last(tiny_cache_dir, tmp_path):
+def test_tiny_run_on_gpu_bf16_channels_last(tiny_cache_dir, tmp_path, tiny_overrides, run_train):
     run_dir = tmp_path / "gpu"
     run_train(
         [

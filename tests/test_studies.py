@@ -8,14 +8,13 @@ import subprocess
 import sys
 
 import pytest
-from test_train_e2e import run_train, tiny_overrides
 
 pytestmark = pytest.mark.slow
 
 STUDIES = {"optimizer": 2, "batch_size": 3, "fusion": 3, "modality": 3}
 
 
-def study_overrides(cache_dir, sweep_dir, study):
+def study_overrides(cache_dir, sweep_dir, study, tiny_overrides):
     base = [o for o in tiny_overrides(cache_dir, sweep_dir) if not o.startswith("hydra.run.dir")]
     if study == "batch_size":  # a command-line value would win over the study's sweep
         base = [o for o in base if not o.startswith("data.batch_size")]
@@ -30,7 +29,7 @@ def study_overrides(cache_dir, sweep_dir, study):
 
 @pytest.mark.parametrize("study,configurations", sorted(STUDIES.items()))
 def test_study_runs_and_reports_one_row_per_configuration(
-    study, configurations, tiny_cache_dir, tmp_path
+    study, configurations, tiny_cache_dir, tmp_path, run_train
 ):
     sweep_dir = tmp_path / study
     run_train([f"+study={study}", *study_overrides(tiny_cache_dir, sweep_dir, study)], cwd=tmp_path)
@@ -50,7 +49,7 @@ def test_study_runs_and_reports_one_row_per_configuration(
     assert (sweep_dir / "report_plots" / "loss_curves.png").is_file()
 
 
-def test_robustness_study(tiny_cache_dir, tmp_path):
+def test_robustness_study(tiny_cache_dir, tmp_path, tiny_overrides, run_train):
     run_dir = tmp_path / "robustness"
     run_train(
         [

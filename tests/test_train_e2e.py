@@ -56,8 +56,12 @@ def test_summary_json_names_the_optimized_metric_and_best_epoch(tiny_run):
 def test_best_checkpoint_is_weights_only_and_last_is_full(tiny_run):
     import torch
 
-    best = torch.load(tiny_run / "checkpoints" / "best.ckpt", map_location="cpu", weights_only=False)
-    last = torch.load(tiny_run / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=False)
+    best = torch.load(
+        tiny_run / "checkpoints" / "best.ckpt", map_location="cpu", weights_only=False
+    )
+    last = torch.load(
+        tiny_run / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=False
+    )
     assert "optimizer_states" not in best and "optimizer_states" in last
     assert best["egofusion"]["config"]["data"]["preset"] == "tiny"
 
