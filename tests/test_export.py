@@ -132,7 +132,11 @@ def test_cli_exports_with_metadata(trained, tmp_path, fmt):
 
     out = tmp_path / ("m.onnx" if fmt == "onnx" else "m.pt")
     args = [f"ckpt_path={trained['ckpt']}", f"format={fmt}", f"out={out}"]
+    if fmt == "onnx":
+        args += ["int8=true", "calib_frames=8"]
     assert main(args) == 0
+    if fmt == "onnx":
+        assert read_onnx_meta(tmp_path / "m.int8.onnx") == _meta(trained)
     meta = (read_onnx_meta if fmt == "onnx" else read_torchscript_meta)(out)
     assert meta == _meta(trained)
     side = json.loads(sidecar_path(out).read_text())

@@ -27,7 +27,7 @@ from typing import Any
 
 log = logging.getLogger("egofusion.export")
 
-USAGE = __doc__.split("\n\n")[1]
+USAGE = "\n\n".join(__doc__.split("\n\n")[1:4])
 _TRUE = {"1", "true", "yes", "on"}
 
 

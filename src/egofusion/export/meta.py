@@ -154,19 +154,31 @@ class EngineMeta:
 
 
 def _flatten_inputs(inputs: dict[str, Any]) -> dict[str, Any]:
-    """The data-module layout of ``ckpt["egofusion"]["inputs"]`` in the flat form."""
-    kwargs = inputs.get("datamodule_kwargs") or {}
-    size = inputs.get("image_size")  # cropped (w, h)
+    """The data-module layout of ``ckpt["egofusion"]["inputs"]`` in the flat form.
+
+    ``EgoMotionDataModule.checkpoint_metadata``: the constructor arguments at the top level,
+    ``prep`` (the full PrepConfig; ``prep_config`` in early versions), ``image_size`` and
+    ``target_size`` (both the cropped ``[W, H]``). Keys nested under ``datamodule_kwargs``
+    (early versions) are read too.
+    """
+    d = {**(inputs.get("datamodule_kwargs") or {}), **inputs}
+    size = d.get("image_size") or d.get("target_size")  # cropped (w, h)
+    prep = d.get("prep") or d.get("prep_config")
+    if prep is not None:
+        prep = dict(prep)
+        for k in ("flow_method", "flow_preset", "raft_weights", "image_scale"):
+            if k in d and k not in prep:
+                prep[k] = d[k]
     return {
-        "norm_stats": inputs.get("norm_stats"),
-        "target_mean": inputs.get("train_target_mean"),
-        "target_std": inputs.get("train_target_std"),
-        "prep": inputs.get("prep_config"),
-        "modalities": inputs.get("modalities"),
+        "norm_stats": d.get("norm_stats"),
+        "target_mean": d.get("train_target_mean"),
+        "target_std": d.get("train_target_std"),
+        "prep": prep,
+        "modalities": d.get("modalities"),
         "crop_hw": None if size is None else (int(size[1]), int(size[0])),
-        "window": inputs.get("window", 1),
-        "pair_rgb": inputs.get("pair_rgb", False),
-        "depth_invalid": kwargs.get("depth_invalid", "affine"),
+        "window": d.get("window", 1),
+        "pair_rgb": d.get("pair_rgb", False),
+        "depth_invalid": d.get("depth_invalid", "affine"),
     }
 
 

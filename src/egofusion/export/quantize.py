@@ -43,7 +43,7 @@ def cache_feeds(
         e = entries[seq]
         feeds: Feeds = {}
         if "rgb" in modalities:
-            feeds["rgb"] = np.ascontiguousarray(e.rgb[t])[None]
+            feeds["rgb"] = np.array(e.rgb[t])[None]  # a copy: memmaps are read-only
         if "flow" in modalities:
             feeds["flow"] = np.asarray(e.flow[t], dtype=np.float32)[None]
         if "depth" in modalities:

@@ -250,20 +250,27 @@ class FramePreprocessor:
     def __len__(self) -> int:
         return len(self.sequence)
 
-    def read(self, i: int) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
-        """Frame ``i``: rgb crop ``(1, 3, h, w)`` uint8, the flow input (full resampled frame)
-        and depth ``(1, 1, h, w)`` float32 metres (None without depth)."""
+    def image(self, i: int) -> tuple[np.ndarray, np.ndarray]:
+        """Frame ``i`` decoded and resampled: rgb crop ``(1, 3, h, w)`` uint8 and the flow
+        input (the full resampled frame, grey for the OpenCV methods)."""
         rgb, flow_in = self._cache._load_image_task(
             self.sequence, i, self.plan, self.config, self.gray
         )
-        depth = None
-        if self.config.depth:
-            h, w = self.meta.crop_hw
-            di, _ = self._cache._depth_task(
-                self.sequence, i, self.P2_crop, self.T_cam0_velo, (w, h), self.config
-            )
-            depth = di.astype(np.float32)[None, None]
-        return rgb[None], flow_in, depth
+        return rgb[None], flow_in
+
+    def depth(self, i: int) -> np.ndarray:
+        """Scan ``i`` projected into the crop: ``(1, 1, h, w)`` float32 metres, 0 = no return
+        (float16-rounded, as cached)."""
+        h, w = self.meta.crop_hw
+        di, _ = self._cache._depth_task(
+            self.sequence, i, self.P2_crop, self.T_cam0_velo, (w, h), self.config
+        )
+        return di.astype(np.float32)[None, None]
+
+    def read(self, i: int) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+        """Frame ``i``: ``(rgb, flow input, depth or None)`` (see :meth:`image`, :meth:`depth`)."""
+        rgb, flow_in = self.image(i)
+        return rgb, flow_in, self.depth(i) if self.config.depth else None
 
     def flow(self, flow_in: np.ndarray, flow_in_next: np.ndarray) -> np.ndarray:
         """Flow t -> t+1 ``(1, 2, h, w)`` float32 pixels (stored as float16, as cached)."""

@@ -1,0 +1,342 @@
+"""Engine figures for ``egofusion-bench`` (issue 15 item 3): the exported model on this CPU.
+
+:func:`measure_engine` returns
+
+- ``latency_ms_full_engine``: the whole per-frame pipeline at 219x1152 with the engine, as
+  ``latency_ms_full`` measures it for torch (egofusion.bench.latency): read 2 PNGs and 1
+  scan, flow on the full frame, depth projected into the crop, crop, model (batch 1). The
+  model runs in the fastest (engine, precision) that meets the parity rule (fp32: <= 1e-4
+  relative to torch fp32) or the RPE rule (bf16, int8: test RPE worse by <= 5 %, from the
+  accuracy study in ``accuracy.json`` beside this file, written by
+  ``benchmarks/bench_engine.py --accuracy``);
+- ``latency_ms_full_engine_stream``: the same per frame of a stream, where the previous frame
+  is already decoded (1 PNG per frame);
+- ``engine_over_torch_fp32``: torch fp32 model time over the engine's at 219x1152, timed
+  interleaved in the same rounds (> 1: the engine is faster);
+- ``fps_full_engine``: frames per second of the overlapped pipeline (runner.predict_sequence's
+  two stages: the next pair's read/flow/depth in a worker thread while the model runs);
+- ``model_ms``: every (engine, precision) at the CPU preset size (27x144) and at 219x1152, with
+  its parity to torch fp32. Each figure is a median with ``_min``/``_max`` over the rounds.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = ["ACCURACY_FILE", "CANDIDATES", "PARITY_RTOL", "RPE_TOLERANCE", "measure_engine"]
+
+ACCURACY_FILE = Path(__file__).with_name("accuracy.json")
+PARITY_RTOL = 1e-4  # fp32 parity with the torch model (issue 15)
+RPE_TOLERANCE = 0.05  # bf16 / int8 accepted when test RPE worsens by at most 5 %
+FULL_SIZE = (1241, 376)  # KITTI; Eigen crop 219x1152
+CPU_SIZE, CPU_SCALE = (155, 47), 0.125  # the CPU preset's frames; crop 27x144
+# (engine, precision, file): the model variants compared; "int8" runs the QDQ file.
+CANDIDATES: tuple[tuple[str, str, str], ...] = (
+    ("torch", "fp32", "eager"),
+    ("torch", "bf16", "eager"),
+    ("onnxruntime", "fp32", "fp32"),
+    ("openvino", "fp32", "fp32"),
+    ("openvino", "bf16", "fp32"),
+    ("onnxruntime", "int8", "int8"),
+    ("openvino", "int8", "int8"),
+)
+
+
+def _name(engine: str, precision: str) -> str:
+    return f"{engine}_{precision}"
+
+
+def _spread(key: str, xs: list[float]) -> dict[str, float]:
+    xs = [float(x) for x in xs if np.isfinite(x)]
+    if not xs:
+        return {key: float("nan"), f"{key}_min": float("nan"), f"{key}_max": float("nan")}
+    return {key: float(np.median(xs)), f"{key}_min": min(xs), f"{key}_max": max(xs)}
+
+
+def load_accuracy(path: Path = ACCURACY_FILE) -> dict[str, Any]:
+    """The accuracy study's verdicts ``{"int8": {"rpe_change": .., "passes": ..}, ...}``."""
+    try:
+        return json.loads(Path(path).read_text())
+    except (OSError, ValueError):
+        return {}
+
+
+def _meta_for(entry, crop_hw: tuple[int, int]):
+    from egofusion.data.cache import PrepConfig
+    from egofusion.data.datasets import compute_norm_stats
+    from egofusion.export.meta import EngineMeta
+
+    stats = compute_norm_stats({"00": entry}, [("00", t) for t in range(entry.n_pairs)])
+    prep = {k: v for k, v in PrepConfig().__dict__.items() if k != "degradation"}
+    return EngineMeta(
+        norm_stats=stats.as_dict(),
+        target_mean=(0.0, 1.0, 0.0),
+        target_std=(0.05, 0.3, 0.01),
+        prep=prep,
+        modalities=("rgb", "flow", "depth"),
+        crop_hw=crop_hw,
+    )
+
+
+def _variants(work: Path, tag: str, size, scale, n_frames: int, calib: int, threads: int, log):
+    """Sequence, cache, exported fp32/int8 files and loaded engines at one input size."""
+    import torch
+
+    from egofusion.bench.data import write_bench_sequence
+    from egofusion.bench.models import build_model
+    from egofusion.data.cache import PrepConfig, build_sequence_cache
+    from egofusion.export.export import build_deploy_model, export_onnx
+    from egofusion.export.quantize import cache_feeds, quantize_int8
+    from egofusion.export.runner import load_engine
+
+    root = write_bench_sequence(work / f"{tag}_seq", n_frames=n_frames, size=size, scale=scale)
+    entry = build_sequence_cache(root, "00", work / f"{tag}_cache", PrepConfig(), progress=False)
+    _, _, h, w = entry.manifest["crop_box"]
+    meta = _meta_for(entry, (h, w))
+    torch.manual_seed(0)
+    model = build_deploy_model(build_model("resnet18"), meta)
+    fp32 = export_onnx(model, meta, work / f"{tag}.onnx")
+    idx = [("00", t) for t in range(min(calib, entry.n_pairs))]
+    int8 = quantize_int8(
+        fp32, work / f"{tag}.int8.onnx", cache_feeds({"00": entry}, idx, meta.modalities), meta
+    )
+    log(f"engine: {tag} {h}x{w} exported (fp32, int8 on {len(idx)} frames)")
+    files = {"fp32": fp32, "int8": int8}
+    runners = {}
+    for engine, precision, file in CANDIDATES:
+        if engine == "torch":
+            runners[_name(engine, precision)] = _torch_runner(model, meta, precision)
+        else:
+            eng = load_engine(
+                files[file],
+                backend=engine,
+                threads=threads,
+                precision="bf16" if precision == "bf16" else "fp32",
+            )
+            runners[_name(engine, precision)] = eng
+    feeds = next(iter(cache_feeds({"00": entry}, [("00", 0)], meta.modalities)))
+    return {
+        "root": root,
+        "entry": entry,
+        "meta": meta,
+        "files": files,
+        "runners": runners,
+        "feeds": feeds,
+        "model": model,
+    }
+
+
+def _torch_runner(model, meta, precision: str):
+    import torch
+
+    def run(feeds):
+        inputs = [torch.from_numpy(feeds[m]) for m in meta.modalities]
+        with torch.inference_mode():
+            if precision == "bf16":
+                with torch.autocast("cpu", dtype=torch.bfloat16):
+                    return model(*inputs).float().numpy()
+            return model(*inputs).numpy()
+
+    return run
+
+
+def _time_models(v: dict[str, Any], rounds: int) -> dict[str, Any]:
+    """Interleaved rounds: every variant once per round, so load changes hit all alike."""
+    from egofusion.export.runner import relative_error
+
+    runners, feeds = v["runners"], v["feeds"]
+    ref = runners["torch_fp32"](feeds)
+    out: dict[str, Any] = {}
+    times: dict[str, list[float]] = {k: [] for k in runners}
+    for name, run in runners.items():  # warm-up (OpenVINO and oneDNN compile on first call)
+        run(feeds)
+        out[name] = {"parity": relative_error(run(feeds), ref)}
+    for _ in range(rounds):
+        for name, run in runners.items():
+            t = time.perf_counter()
+            run(feeds)
+            times[name].append(1e3 * (time.perf_counter() - t))
+    for name in runners:
+        out[name].update(_spread("ms", times[name]))
+        out[name]["over_torch_fp32"] = _spread(
+            "x", [a / b for a, b in zip(times["torch_fp32"], times[name], strict=True)]
+        )
+    out["_times"] = times
+    return out
+
+
+def _eligible(name: str, parity: float, accuracy: dict[str, Any]) -> tuple[bool, str]:
+    engine, precision = name.rsplit("_", 1)
+    if engine == "torch":
+        return False, "reference"
+    if precision == "fp32":
+        ok = parity <= PARITY_RTOL
+        return ok, f"parity {parity:.2e} {'<=' if ok else '>'} {PARITY_RTOL:g}"
+    verdict = accuracy.get(name) or {}
+    if "rpe_change" not in verdict:
+        return False, "no RPE study (benchmarks/bench_engine.py --accuracy)"
+    change = float(verdict["rpe_change"])
+    ok = change <= RPE_TOLERANCE
+    return ok, f"test RPE change {100 * change:+.1f} % ({'<=' if ok else '>'} +5 %)"
+
+
+def _pipeline_latency(v: dict[str, Any], engine, repeats: int) -> dict[str, Any]:
+    """Per-frame ms, split by stage: 2 PNGs read + crop, scan + depth, flow, model."""
+    from egofusion.data.kitti import open_sequence
+    from egofusion.export.runner import FramePreprocessor
+
+    seq = open_sequence(v["root"], "00")
+    prep = FramePreprocessor(seq, v["meta"])
+
+    def once(i: int) -> dict[str, float]:
+        t0 = time.perf_counter()
+        rgb, a = prep.image(i)
+        _, b = prep.image(i + 1)
+        t1 = time.perf_counter()
+        depth = prep.depth(i)
+        t2 = time.perf_counter()
+        flow = prep.flow(a, b)
+        t3 = time.perf_counter()
+        pose = engine({"rgb": rgb, "flow": flow, "depth": depth})
+        t4 = time.perf_counter()
+        assert pose.shape == (1, 3)
+        return {
+            "read_crop": 1e3 * (t1 - t0) / 2,  # per image
+            "depth": 1e3 * (t2 - t1),
+            "flow": 1e3 * (t3 - t2),
+            "model": 1e3 * (t4 - t3),
+        }
+
+    once(0)
+    runs = [once(r % (len(seq) - 1)) for r in range(repeats)]
+    full = [2 * x["read_crop"] + x["depth"] + x["flow"] + x["model"] for x in runs]
+    stream = [x["read_crop"] + x["depth"] + x["flow"] + x["model"] for x in runs]
+    out = {f"{k}_ms": float(np.median([x[k] for x in runs])) for k in runs[0]}
+    return {**_spread("latency_ms", full), **_spread("stream_ms", stream), "stages": out}
+
+
+def _pipeline_fps(v: dict[str, Any], engine, runs: int) -> dict[str, Any]:
+    """Steady-state frames/s of the overlapped runner (first 2 pairs excluded)."""
+    from egofusion.data.kitti import open_sequence
+    from egofusion.export.runner import FramePreprocessor, _overlapped
+
+    fps = []
+    for _ in range(runs):
+        prep = FramePreprocessor(open_sequence(v["root"], "00"), v["meta"])
+        stamps = []
+        for _, feeds in _overlapped(prep.pairs()):
+            engine(feeds)
+            stamps.append(time.perf_counter())
+        if len(stamps) >= 4:
+            fps.append((len(stamps) - 2) / (stamps[-1] - stamps[1]))
+    return _spread("fps", fps)
+
+
+def measure_engine(
+    quick: bool = False,
+    work: Path | None = None,
+    *,
+    settings_quick: bool | None = None,
+    accuracy_path: Path = ACCURACY_FILE,
+    log=None,
+) -> dict[str, Any]:
+    """The engine figures (see the module docstring); ``quick`` shrinks repeats and frames."""
+    import tempfile
+
+    import cv2
+
+    from egofusion.export.runner import load_engine
+
+    quick = bool(quick if settings_quick is None else settings_quick)
+    log = log or (lambda msg: None)
+    if work is None:
+        work = Path(tempfile.mkdtemp(prefix="egofusion-engine-"))
+    work = Path(work)
+    work.mkdir(parents=True, exist_ok=True)
+    threads = len(os.sched_getaffinity(0))
+    rounds = 5 if quick else 15
+    n_frames = 8 if quick else 24
+    accuracy = load_accuracy(accuracy_path)
+
+    cpu = _variants(work, "cpu", CPU_SIZE, CPU_SCALE, 4, 3, threads, log)
+    cpu_t = _time_models(cpu, rounds * 4)
+    full = _variants(work, "full", FULL_SIZE, 1.0, n_frames, 4 if quick else 16, threads, log)
+    full_t = _time_models(full, rounds)
+
+    decisions = {}
+    for name, res in full_t.items():
+        if name.startswith("_"):
+            continue
+        ok, why = _eligible(name, res["parity"], accuracy)
+        decisions[name] = {"eligible": ok, "why": why}
+    eligible = [n for n, d in decisions.items() if d["eligible"]]
+    chosen = min(eligible, key=lambda n: full_t[n]["ms"])
+    engine_name, precision = chosen.rsplit("_", 1)
+    log(f"engine: chosen {chosen} ({full_t[chosen]['ms']:.1f} ms at 219x1152)")
+
+    engine = full["runners"][chosen]
+    lat = _pipeline_latency(full, engine, rounds)
+    # Overlapped pipeline: the model and the flow each get the cores; also try one each.
+    fps_shared = _pipeline_fps(full, engine, 1 if quick else 3)
+    prev = cv2.getNumThreads()
+    try:
+        cv2.setNumThreads(1)
+        file = full["files"]["int8" if precision == "int8" else "fp32"]
+        split_engine = load_engine(
+            file,
+            backend=engine_name,
+            threads=1,
+            precision="bf16" if precision == "bf16" else "fp32",
+        )
+        split_engine(full["feeds"])
+        fps_split = _pipeline_fps(full, split_engine, 1 if quick else 3)
+    finally:
+        cv2.setNumThreads(prev)
+    best_fps, fps_config = (
+        (fps_split, "1 engine thread + 1 flow thread")
+        if fps_split["fps"] > fps_shared["fps"]
+        else (fps_shared, f"{threads} engine threads, OpenCV default threads")
+    )
+
+    def table(t: dict[str, Any]) -> dict[str, Any]:
+        return {
+            k: {
+                kk: round(vv, 6) if isinstance(vv, float) else vv
+                for kk, vv in r.items()
+                if kk in ("ms", "ms_min", "ms_max", "parity")
+            }
+            for k, r in t.items()
+            if not k.startswith("_")
+        }
+
+    return {
+        "latency_ms_full_engine": lat["latency_ms"],
+        "latency_ms_full_engine_min": lat["latency_ms_min"],
+        "latency_ms_full_engine_max": lat["latency_ms_max"],
+        "latency_ms_full_engine_stream": lat["stream_ms"],
+        "latency_ms_full_engine_stream_min": lat["stream_ms_min"],
+        "latency_ms_full_engine_stream_max": lat["stream_ms_max"],
+        "latency_full_engine_stages_ms": lat["stages"],
+        "engine_over_torch_fp32": full_t[chosen]["over_torch_fp32"]["x"],
+        "engine_over_torch_fp32_min": full_t[chosen]["over_torch_fp32"]["x_min"],
+        "engine_over_torch_fp32_max": full_t[chosen]["over_torch_fp32"]["x_max"],
+        "fps_full_engine": best_fps["fps"],
+        "fps_full_engine_min": best_fps["fps_min"],
+        "fps_full_engine_max": best_fps["fps_max"],
+        "fps_full_engine_config": fps_config,
+        "fps_full_engine_shared_threads": fps_shared["fps"],
+        "fps_full_engine_split_threads": fps_split["fps"],
+        "engine": engine_name,
+        "engine_precision": precision,
+        "engine_choice": decisions,
+        "engine_model_ms": {"cpu_preset_27x144": table(cpu_t), "full_219x1152": table(full_t)},
+        "engine_threads": threads,
+        "engine_rounds": rounds,
+        "engine_accuracy": accuracy,
+    }
