@@ -15,7 +15,7 @@ from concurrent.futures import Future
 from pathlib import Path
 
 import egofusion.data.cache as cache
-from egofusion.bench import BenchSettings, write_kitti_like_sequence
+from egofusion.bench import BenchSettings, write_bench_sequence
 
 
 class SynchronousPool:
@@ -39,7 +39,7 @@ class SynchronousPool:
 def main() -> None:
     settings = BenchSettings()
     work = Path(tempfile.mkdtemp())
-    root = write_kitti_like_sequence(
+    root = write_bench_sequence(
         work / "full",
         n_frames=12,
         size=settings.paper_size,

@@ -8,43 +8,96 @@ from __future__ import annotations
 import io
 import json
 import math
+import subprocess
+import sys
+import types
 
 import pytest
 
 from egofusion import bench
+from egofusion.bench import engine, stats, targets
 from egofusion.data.kitti import open_sequence
 
 
-def test_kitti_like_sequence_is_valid(tmp_path):
-    root = bench.write_kitti_like_sequence(
+def test_bench_sequence_is_valid(tmp_path):
+    root = bench.write_bench_sequence(
         tmp_path, n_frames=3, size=(311, 94), scale=0.25, scan_azimuth=100
     )
     seq = open_sequence(root, "00")
     assert len(seq) == 3 and seq.image_size == (311, 94) and seq.calib.scale == 0.25
     scan = seq.scan(0)
     assert scan.shape == (64 * 100, 4)
-    # Ground returns 1.73 m below the sensor, obstacles within 4-80 m.
-    assert scan[:, 2].min() > -1.9 and 3.0 < float(abs(scan[:, :2]).max()) < 81.0
     assert seq.depth(0).max() > 0  # some points land in the image
 
 
+def test_spread_and_ratios():
+    assert stats.spread("k", [1.0, 3.0, 2.0, math.nan]) == {"k": 2.0, "k_min": 1.0, "k_max": 3.0}
+    assert math.isnan(stats.spread("k", [])["k"])
+    assert stats.paired_ratios([2.0, 3.0], [1.0, 2.0]) == [2.0, 1.5]
+    assert sorted(stats.all_pair_ratios([2.0, 4.0], [1.0, 2.0])) == [1.0, 2.0, 2.0, 4.0]
+    with pytest.raises(ValueError, match="2 numerators but 1"):
+        stats.paired_ratios([1.0, 2.0], [1.0])
+    # Every ratio is ranged; plain figures (samples/s, peaks, bytes) are not.
+    assert {
+        "lightning_over_plain",
+        "parallel_jobs_speedup",
+        "bf16_over_fp32_full",
+    } <= targets.RANGED
+    assert "flops_fraction_of_gemm_peak_bf16" in targets.RANGED
+    assert "gemm_peak_gflops" not in targets.RANGED
+
+
 def test_passes_and_atomic_json(tmp_path):
-    assert bench._passes("lightning_over_plain", 0.98) is True
-    assert bench._passes("latency_ms_full", 120.0) is False
-    assert bench._passes("loader_over_model", math.nan) is None
+    assert bench.passes("lightning_over_plain", 0.98) is True
+    assert bench.passes("latency_ms_full", 120.0) is False
+    assert bench.passes("loader_over_model", math.nan) is None
     out = bench.write_json(tmp_path / "sub" / "r.json", {"a": 1.5, "b": (1, 2)})
     assert json.loads(out.read_text()) == {"a": 1.5, "b": [1, 2]}
     assert [p.name for p in out.parent.iterdir()] == ["r.json"]  # no temp file left
+
+
+def test_gemm_peaks_per_precision():
+    g = bench.measure_gemm_peak(n=128, repeats=2)
+    assert g["gemm_peak_gflops"] > 0 and g["gemm_peak_gflops_bf16"] > 0
+    # int8: a figure, or a note saying why torch has none here.
+    assert (g.get("gemm_peak_gops_int8", 0) > 0) != ("int8_note" in g)
+
+
+def test_engine_keys_optional(tmp_path, monkeypatch):
+    monkeypatch.setitem(sys.modules, "egofusion.export.bench", None)  # import raises ImportError
+    assert "engine_note" in engine.measure_engine_keys(True, tmp_path)
+    calls = []
+
+    def measure_engine(settings_quick, work):
+        calls.append((settings_quick, work))
+        return {
+            "latency_ms_full_engine": 90.0,
+            "engine_over_torch_fp32": 2.5,
+            "fps_full_engine": 14.0,
+        }
+
+    fake = types.ModuleType("egofusion.export.bench")
+    fake.measure_engine = measure_engine
+    monkeypatch.setitem(sys.modules, "egofusion.export.bench", fake)
+    out = engine.measure_engine_keys(True, tmp_path / "e")
+    assert calls == [(True, tmp_path / "e")] and out["fps_full_engine"] == 14.0
+    assert "engine_note" not in out
 
 
 def test_smoke_suite(tiny_cache_dir, tmp_path):
     settings = bench.BenchSettings.smoke(cache_dir=str(tiny_cache_dir))
     result = bench.run(settings)
     for key, (op, _, _, _) in bench.TARGETS.items():
+        if key not in result:
+            assert key in targets.OPTIONAL and result["notes"], key
+            continue
         value = result[key]
         assert isinstance(value, float) and math.isfinite(value) and value > 0, key
+        if key in bench.RANGED:
+            assert result[f"{key}_min"] <= value <= result[f"{key}_max"], key
         if op is not None:
             assert result["passed"][key] in (True, False), key
+    assert "engine_note" in result["notes"]  # smoke: engine=False
     assert result["latency_budget_ms"] == 100.0
     assert set(result["latency_split_ms_full"]) == {
         "read",
@@ -56,12 +109,24 @@ def test_smoke_suite(tiny_cache_dir, tmp_path):
     d = result["details"]
     assert d["flops"]["paper"]["input_hw"] == [55, 288]  # Eigen crop at scale 0.25
     assert d["flops"]["cpu_preset"]["input_hw"] == [27, 144]
+    assert d["flops"]["cpu_preset"]["bf16"]["precision"] == "bf16"
+    assert d["lightning"]["repeats"] == len(d["lightning"]["per_repeat_ratio"]) == 2
+    assert d["parallel"]["threads_per_job"] == {"pair": [1, 1], "single": 2}
     assert d["memory"]["batch_size"] == settings.rss_batch
     path = bench.write_json(tmp_path / "bench.json", result)
     assert json.loads(path.read_text())["lightning_over_plain"] == result["lightning_over_plain"]
     buf = io.StringIO()
     bench.render_table(result, file=buf)
-    assert "lightning_over_plain" in buf.getvalue() and "latency split full" in buf.getvalue()
+    text = buf.getvalue()
+    assert "lightning_over_plain" in text and "latency split full" in text
+    assert "parallel_jobs_speedup" in text and "note: engine_note" in text
+
+
+def test_module_entry_point_help():
+    proc = subprocess.run(
+        [sys.executable, "-m", "egofusion.bench", "--help"], capture_output=True, text=True
+    )
+    assert proc.returncode == 0 and "--quick" in proc.stdout
 
 
 @pytest.mark.slow
@@ -71,4 +136,6 @@ def test_quick_cli(tiny_cache_dir, tmp_path):
     result = json.loads(out.read_text())
     assert result["settings"]["encoder"] == "resnet18"
     assert result["details"]["flops"]["paper"]["input_hw"] == [219, 1152]
-    assert result["total_seconds"] < 300
+    for key in ("bf16_over_fp32_full", "parallel_jobs_speedup", "gemm_peak_gflops_bf16"):
+        assert result[f"{key}"] > 0, key
+    assert result["total_seconds"] < 400

@@ -1,0 +1,61 @@
+"""``egofusion-bench`` / ``python -m egofusion.bench``: run the suite, write the JSON, print
+the table."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+
+from egofusion.bench.report import render_table, write_json
+from egofusion.bench.settings import BenchSettings
+from egofusion.bench.suite import run
+
+__all__ = ["main"]
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Console entry point; returns the exit status (the result goes to ``--json``)."""
+    p = argparse.ArgumentParser(
+        prog="egofusion-bench",
+        description="egofusion performance suite: every figure against its target, one JSON.",
+    )
+    p.add_argument("--quick", action="store_true", help="tiny preset, fewer repetitions (<5 min)")
+    p.add_argument("--json", default=None, metavar="OUT.json", help="write the result here")
+    p.add_argument(
+        "--cache-dir",
+        default=os.environ.get("EGOFUSION_CACHE", ".egofusion_cache"),
+        help="synthetic world and caches (default: $EGOFUSION_CACHE or .egofusion_cache)",
+    )
+    p.add_argument(
+        "--threads",
+        type=int,
+        default=None,
+        help="torch.set_num_threads for the whole run, GEMM peak included (default: torch's)",
+    )
+    p.add_argument(
+        "--no-engine",
+        action="store_true",
+        help="leave out the exported-engine figures (egofusion.export.bench)",
+    )
+    p.add_argument("--progress", action="store_true", help="progress bars while preprocessing")
+    args = p.parse_args(argv)
+    if args.threads is not None:
+        import torch
+
+        torch.set_num_threads(args.threads)
+        # The RSS subprocess inherits the setting through OMP_NUM_THREADS.
+        os.environ["OMP_NUM_THREADS"] = str(args.threads)
+    make = BenchSettings.quick if args.quick else BenchSettings.full
+    settings = make(cache_dir=args.cache_dir, progress=args.progress, engine=not args.no_engine)
+
+    def log(msg: str) -> None:
+        print(f"[egofusion-bench {time.strftime('%H:%M:%S')}] {msg}", file=sys.stderr, flush=True)
+
+    result = run(settings, log)
+    if args.json:
+        write_json(args.json, result)
+        log(f"wrote {args.json}")
+    render_table(result)
+    return 0

@@ -1,0 +1,162 @@
+"""``run(settings)``: every measurement in one process, as one JSON-ready dict.
+
+Order: GEMM peaks, Lightning vs plain, FLOPs and bf16, preprocessing (on a hand-made KITTI-size
+sequence), loaders, latency, parallel jobs, peak RSS, the exported engine. Headline keys (those
+of :data:`~egofusion.bench.targets.TARGETS`, with ``_min``/``_max`` for ranged ones) are lifted
+to the top level; everything each measurement returned stays under ``details``.
+"""
+
+from __future__ import annotations
+
+import os
+import platform
+import shutil
+import tempfile
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any
+
+from egofusion.bench.data import write_bench_sequence
+from egofusion.bench.engine import measure_engine_keys
+from egofusion.bench.flops import measure_flops
+from egofusion.bench.gemm import measure_gemm_peak
+from egofusion.bench.latency import measure_latency
+from egofusion.bench.lightning import measure_lightning_over_plain
+from egofusion.bench.loader import measure_loader
+from egofusion.bench.parallel import measure_parallel_jobs
+from egofusion.bench.prep import measure_prep
+from egofusion.bench.rss import measure_peak_rss
+from egofusion.bench.settings import BenchSettings
+from egofusion.bench.targets import LATENCY_BUDGET_MS, RANGED, TARGETS, passes
+
+__all__ = ["run", "host_info", "headline"]
+
+
+def host_info() -> dict[str, Any]:
+    import cv2
+    import lightning
+    import torch
+
+    return {
+        "cpus": os.cpu_count(),
+        "torch_threads": torch.get_num_threads(),
+        "torch_interop_threads": torch.get_num_interop_threads(),
+        "cv2_threads": cv2.getNumThreads(),
+        "omp_num_threads_env": os.environ.get("OMP_NUM_THREADS"),
+        "omp_wait_policy_env": os.environ.get("OMP_WAIT_POLICY"),
+        # Other processes on the machine: the 1-minute load average (2 cores: > 2 is contended).
+        "loadavg_1min": os.getloadavg()[0] if hasattr(os, "getloadavg") else None,
+        "python": platform.python_version(),
+        "platform": platform.platform(),
+        "torch": torch.__version__,
+        "lightning": lightning.__version__,
+        "opencv": cv2.__version__,
+        "mkldnn": bool(torch.backends.mkldnn.is_available()),
+        "cpu_capability": torch.backends.cpu.get_cpu_capability(),
+        "cuda": bool(torch.cuda.is_available()),
+    }
+
+
+def headline(measurement: Mapping[str, Any]) -> dict[str, Any]:
+    """The keys of ``measurement`` that are headline figures (and their ranges)."""
+    out = {}
+    for k, v in measurement.items():
+        base = k.removesuffix("_min").removesuffix("_max")
+        if k in TARGETS or (base != k and base in RANGED):
+            out[k] = v
+    return out
+
+
+def run(s: BenchSettings, log: Callable[[str], None] | None = None) -> dict[str, Any]:
+    """Every measurement with settings ``s``; returns the JSON-ready result dict."""
+    import torch
+
+    log = log or (lambda msg: None)
+    t_start = time.perf_counter()
+    result: dict[str, Any] = {
+        "benchmark": "egofusion-bench",
+        "created": time.strftime("%Y-%m-%dT%H:%M:%S"),
+        "settings": asdict(s),
+        "host": host_info(),
+    }
+    d: dict[str, Any] = {}
+    seconds: dict[str, float] = {}
+    clock = [time.perf_counter()]
+
+    def step(name: str, msg: str, fn: Callable[[], dict[str, Any]]) -> dict[str, Any]:
+        log(msg)
+        d[name] = fn()
+        now = time.perf_counter()
+        seconds[name] = round(now - clock[0], 2)
+        clock[0] = now
+        return d[name]
+
+    work = Path(tempfile.mkdtemp(prefix="egofusion_bench_"))
+    try:
+        step(
+            "gemm",
+            "GEMM peaks (fp32, bf16, int8)",
+            lambda: measure_gemm_peak(s.gemm_n, s.gemm_repeats),
+        )
+        step("lightning", "Lightning vs plain loop", lambda: measure_lightning_over_plain(s))
+        step("flops", "FLOP efficiency, fp32 vs bf16", lambda: measure_flops(s))
+        full_root = write_bench_sequence(
+            work / "full_seq", s.prep_frames, s.paper_size, s.paper_scale, s.scan_azimuth
+        )
+        step("prep", "preprocessing", lambda: measure_prep(s, full_root, work))
+        full_entry = d["prep"].pop("_entry")
+        step(
+            "loader",
+            "data loaders",
+            lambda: measure_loader(
+                s,
+                d["lightning"]["plain_samples_per_s_per_repeat"],
+                d["flops"]["paper"]["contiguous"]["samples_per_s_per_repeat"],
+                full_entry,
+            ),
+        )
+        step("latency", "latency", lambda: measure_latency(s, full_root, full_entry, work))
+        step("parallel", "parallel jobs (subprocesses)", lambda: measure_parallel_jobs(s))
+        step("memory", "peak RSS (subprocess)", lambda: measure_peak_rss(s))
+        if s.engine:
+            step(
+                "engine",
+                "exported engine",
+                lambda: measure_engine_keys(s.preset == "tiny", work / "engine"),
+            )
+        else:
+            d["engine"] = {"engine_note": "engine figures left out: BenchSettings(engine=False)"}
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+    for part in d.values():
+        result.update(headline(part))
+    result.update(
+        {
+            "flops_batch_size_paper": s.paper_batch,
+            "latency_budget_ms": LATENCY_BUDGET_MS,
+            "latency_split_ms_full": _split(d["latency"]["full"]),
+            "latency_split_ms_cpu_preset": _split(d["latency"]["cpu_preset"]),
+            "cache_bytes_per_frame_preset": s.preset,
+        }
+    )
+    notes = {k: v for part in d.values() for k, v in part.items() if k.endswith("_note")}
+    result["notes"] = notes
+    result["passed"] = {
+        k: passes(k, result[k]) for k, t in TARGETS.items() if t[0] is not None and k in result
+    }
+    result["targets"] = {k: {"op": t[0], "value": t[1]} for k, t in TARGETS.items() if t[0]}
+    result["details"] = d
+    result["seconds_per_measurement"] = seconds
+    result["total_seconds"] = round(time.perf_counter() - t_start, 1)
+    result["host"]["torch_threads_end"] = torch.get_num_threads()
+    if hasattr(os, "getloadavg"):
+        result["host"]["loadavg_1min_end"] = os.getloadavg()[0]
+    return result
+
+
+def _split(lat: Mapping[str, Any]) -> dict[str, float]:
+    return {
+        k[:-3]: v for k, v in lat.items() if k.endswith("_ms") and not k.startswith("latency_ms")
+    }
