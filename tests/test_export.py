@@ -279,3 +279,26 @@ def test_frames_of_another_size_are_resampled_to_the_model_crop(trained, exporte
     assert feeds["rgb"].shape == (1, 3, h // 2, w // 2) and feeds["rgb"].dtype == np.uint8
     assert feeds["flow"].shape == (1, 2, h // 2, w // 2)
     assert feeds["depth"].shape == (1, 1, h // 2, w // 2)
+
+
+def test_precision_choice_follows_the_parity_and_rpe_rules():
+    from egofusion.export.bench import _eligible
+
+    assert _eligible("onnxruntime_fp32", 3e-7, {})[0]
+    assert not _eligible("openvino_fp32", 2e-4, {})[0]
+    assert not _eligible("openvino_int8", 1e-2, {})[0]  # no RPE study: never chosen
+    assert _eligible("openvino_int8", 1e-2, {"openvino_int8": {"rpe_change": 0.049}})[0]
+    assert not _eligible("openvino_bf16", 1e-3, {"openvino_bf16": {"rpe_change": 0.051}})[0]
+    assert not _eligible("torch_fp32", 0.0, {})[0]
+
+
+@pytest.mark.slow
+def test_measure_engine_quick_returns_the_bench_keys(tmp_path):
+    from egofusion.export.bench import measure_engine
+
+    out = measure_engine(quick=True, work=tmp_path)
+    for key in ("latency_ms_full_engine", "engine_over_torch_fp32", "fps_full_engine"):
+        assert out[key] > 0 and f"{key}_min" in out and f"{key}_max" in out
+    chosen = f"{out['engine']}_{out['engine_precision']}"
+    assert out["engine_choice"][chosen]["eligible"]
+    assert out["engine_model_ms"]["full_219x1152"]["onnxruntime_fp32"]["parity"] <= PARITY

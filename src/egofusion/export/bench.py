@@ -254,6 +254,7 @@ def measure_engine(
     from egofusion.export.runner import load_engine
 
     quick = bool(quick if settings_quick is None else settings_quick)
+    load_before = os.getloadavg()[0]
     log = log or (lambda msg: None)
     if work is None:
         work = Path(tempfile.mkdtemp(prefix="egofusion-engine-"))
@@ -337,6 +338,8 @@ def measure_engine(
         "engine_choice": decisions,
         "engine_model_ms": {"cpu_preset_27x144": table(cpu_t), "full_219x1152": table(full_t)},
         "engine_threads": threads,
+        # Other processes on the machine distort every figure: the 1-minute load average.
+        "engine_load_avg": [round(load_before, 2), round(os.getloadavg()[0], 2)],
         "engine_rounds": rounds,
         "engine_accuracy": accuracy,
     }

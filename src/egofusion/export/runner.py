@@ -141,18 +141,16 @@ class TorchScriptEngine(Engine):
     def __init__(self, path: Path, meta: EngineMeta, threads: int, precision: str) -> None:
         import torch
 
+        if precision != "fp32":
+            raise ValueError("the TorchScript engine runs fp32; use backend=openvino for bf16")
         super().__init__(meta, precision, path)
         self._torch = torch
         self._module = torch.jit.load(str(path), map_location="cpu").eval()
-        self._threads = threads
 
     def __call__(self, feeds: Mapping[str, np.ndarray]) -> np.ndarray:
         torch = self._torch
         inputs = [torch.from_numpy(np.ascontiguousarray(feeds[m])) for m in self.meta.modalities]
         with torch.inference_mode():
-            if self.precision == "bf16":
-                with torch.autocast("cpu", dtype=torch.bfloat16):
-                    return self._module(*inputs).float().numpy()
             return self._module(*inputs).numpy()
 
 
@@ -162,7 +160,7 @@ def load_engine(
     """Open an exported model (``.onnx`` or TorchScript ``.pt``) with the given engine.
 
     ``threads`` defaults to the cores this process may use. ``precision`` is "fp32" or
-    "bf16" (OpenVINO, TorchScript autocast); INT8 is a property of the file (quantize.py).
+    "bf16" (OpenVINO only); INT8 is a property of the file (quantize.py).
     """
     from egofusion.export.export import read_onnx_meta, read_torchscript_meta
 
