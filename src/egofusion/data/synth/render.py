@@ -125,6 +125,13 @@ class _Target:
         return dist, point, tri
 
 
+def _per_column(R: np.ndarray, v_by_column: np.ndarray) -> np.ndarray:
+    """``R (n_az, 3, 3)`` applied to vectors ``(n_az, 3, n_beams)`` of each azimuth column;
+    returns them beam-major ``(n_beams * n_az, 3)``, the order of the LiDAR's rays."""
+    out = np.matmul(R, v_by_column)  # (n_az, 3, n_beams)
+    return np.ascontiguousarray(out.transpose(2, 0, 1)).reshape(-1, 3)
+
+
 class SequenceRenderer:
     """Renders frames of one sequence; poses are the trajectory's ``T_w_cam0 (N, 4, 4)``.
 
@@ -175,6 +182,10 @@ class SequenceRenderer:
         if self.noise.lidar is not None:
             d_el, d_az = sn.beam_calibration(self.noise.lidar, self.seed, len(LIDAR_ELEVATION_DEG))
             self.lidar_true_dirs = lidar_beam_directions(self.n_azimuth, d_el, d_az)
+            n_b = len(LIDAR_ELEVATION_DEG)
+            self._true_dirs_by_column = np.ascontiguousarray(
+                self.lidar_true_dirs.reshape(n_b, self.n_azimuth, 3).transpose(1, 2, 0)
+            )  # (n_az, 3, n_beams)
             self.sweep_tau = sn.sweep_offsets(self.n_azimuth)  # (n_az,) s from the stamp
         if self.noise.camera is not None:
             W, H = image_size
@@ -386,17 +397,19 @@ class SequenceRenderer:
         M = sn.se3_exp(self.sweep_tau[:, None] * xi[None, :])  # (n_az, 4, 4) firing <- stamp
         n_beams = len(self.lidar_dirs) // self.n_azimuth
         T_w_fire = T_w_velo @ M  # (n_az, 4, 4)
-        col = np.tile(np.arange(self.n_azimuth), n_beams)  # ray -> azimuth column
-        origins = T_w_fire[col, :3, 3]
-        dirs = np.einsum("nij,nj->ni", T_w_fire[col, :3, :3], self.lidar_true_dirs)
+        # Rays are beam-major, (beam, azimuth column): transform per column, no gathers.
+        dirs = _per_column(T_w_fire[:, :3, :3], self._true_dirs_by_column)
+        shape = (n_beams, self.n_azimuth, 3)
+        origins = np.broadcast_to(T_w_fire[None, :, :3, 3], shape).reshape(-1, 3)
         hits = self.cast(i, origins, dirs)
         sel = np.flatnonzero(hits.dist <= self.lidar_range)
         u_detect = rng.random(len(self.lidar_dirs))
         if self.lidar_min_return > 0 and sel.size:
             cos_inc = np.abs(np.einsum("ij,ij->i", self._normals(i, hits, sel, dirs), dirs[sel]))
             need = self.lidar_min_return * hits.dist[sel] ** 2
-            # Beams too weak even at reflectance 1 and 5 widths below the threshold: never seen.
-            maybe = cos_inc >= need * np.exp(-5.0 * ln.detection_width)
+            # Beams 3 widths below the threshold even at reflectance 1 (detected < 5 % of the
+            # time there, < 0.3 % at the street's reflectances <= 0.5) are not shaded at all.
+            maybe = cos_inc >= need * np.exp(-3.0 * ln.detection_width)
             sel, cos_inc, need = sel[maybe], cos_inc[maybe], need[maybe]
             _, refl = self._material(i, hits, sel, need_rgb=False)
             p = sn.detection_probability(refl * cos_inc / need, 1.0, ln.detection_width)
@@ -418,9 +431,16 @@ class SequenceRenderer:
         sigma = ln.range_sigma + ln.range_sigma_per_m * r
         r = r + sigma * rng.standard_normal(len(sel))
         p_fire = self.lidar_dirs[sel] * r[:, None]  # in the sensor frame at its firing time
-        Mk = M[col[sel]]
-        p_stamp = np.einsum("nij,nj->ni", Mk[:, :3, :3], p_fire) + Mk[:, :3, 3]
-        xyz = p_fire + (1.0 - ln.sweep_residual) * (p_stamp - p_fire)
+        if ln.sweep_residual < 1.0:
+            # Compensation: the point in the stamp's frame, M p; a residual share stays out.
+            # (Rotated on the whole beam x column grid: batched 3x3 products, no gathers.)
+            grid = np.zeros((n_beams, self.n_azimuth, 3))
+            grid.reshape(-1, 3)[sel] = p_fire
+            by_col = np.ascontiguousarray(grid.transpose(1, 2, 0))  # (n_az, 3, n_beams)
+            moved = _per_column(M[:, :3, :3], by_col)[sel] + M[sel % self.n_azimuth, :3, 3]
+            xyz = p_fire + (1.0 - ln.sweep_residual) * (moved - p_fire)
+        else:
+            xyz = p_fire
         if ln.reflectance_sigma > 0:
             refl = np.clip(refl + ln.reflectance_sigma * rng.standard_normal(len(sel)), 0.0, 1.0)
         scan = np.concatenate([xyz, refl[:, None]], axis=1).astype(np.float32)
