@@ -471,3 +471,18 @@ def test_peak_rss_flat_in_sequence_length(tmp_path):
         peaks[n] = int(out.split()[-1]) / 1024  # MiB
     # A memory-mapped writer would add ~2.3 MB per frame (about 80 MB here).
     assert peaks[48] - peaks[12] < 25, peaks
+
+
+def test_progress_bar_shows_frames_per_second():
+    import io
+
+    from rich.console import Console
+
+    out = io.StringIO()
+    bar = cache_mod.frame_progress(True, console=Console(file=out, width=120))
+    with bar:
+        task = bar.add_task("prep 00", total=10)
+        for _ in range(10):
+            time.sleep(0.01)
+            bar.advance(task)
+    assert "frames/s" in out.getvalue()

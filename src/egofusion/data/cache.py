@@ -555,8 +555,8 @@ class _NpyStream:
             raise RuntimeError(f"{self.path}: {self.count} of {self.shape[0]} frames written")
 
 
-def frame_progress(enabled: bool, unit: str = "frames"):
-    """A rich progress bar with count, frames per second and time left."""
+def frame_progress(enabled: bool, unit: str = "frames", console: Any = None):
+    """A rich progress bar with count, frames (``unit``) per second and time left."""
     from rich.progress import (
         BarColumn,
         MofNCompleteColumn,
@@ -580,6 +580,7 @@ def frame_progress(enabled: bool, unit: str = "frames"):
         TimeRemainingColumn(),
         disable=not enabled,
         transient=False,
+        console=console,
     )
 
 
