@@ -302,3 +302,21 @@ def test_measure_engine_quick_returns_the_bench_keys(tmp_path):
     chosen = f"{out['engine']}_{out['engine_precision']}"
     assert out["engine_choice"][chosen]["eligible"]
     assert out["engine_model_ms"]["full_219x1152"]["onnxruntime_fp32"]["parity"] <= PARITY
+
+
+def test_concurrent_pair_equals_the_serial_one(trained, exported):
+    from concurrent.futures import ThreadPoolExecutor
+
+    from egofusion.data.kitti import open_sequence
+    from egofusion.export.runner import FramePreprocessor
+
+    prep = FramePreprocessor(open_sequence(trained["dm"].dataset_root, "09"), exported["meta"])
+    serial = prep.pair(2)
+    with ThreadPoolExecutor(3) as pool:
+        concurrent = prep.pair(2, pool)
+    assert serial.keys() == concurrent.keys() == {"rgb", "flow", "depth"}
+    for k in serial:
+        np.testing.assert_array_equal(serial[k], concurrent[k])
+    streamed = dict(prep.pairs())[2]
+    for k in serial:
+        np.testing.assert_array_equal(serial[k], streamed[k])

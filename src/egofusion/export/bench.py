@@ -2,10 +2,13 @@
 
 :func:`measure_engine` returns
 
-- ``latency_ms_full_engine``: the whole per-frame pipeline at 219x1152 with the engine, as
-  ``latency_ms_full`` measures it for torch (egofusion.bench.latency): read 2 PNGs and 1
-  scan, flow on the full frame, depth projected into the crop, crop, model (batch 1). The
-  model runs in the fastest (engine, precision) that meets the parity rule (fp32: <= 1e-4
+- ``latency_ms_full_engine``: the whole per-frame pipeline at 219x1152 with the engine, from
+  the files as ``latency_ms_full`` measures it for torch (egofusion.bench.latency): read 2
+  PNGs and 1 scan, flow on the full frame, depth projected into the crop, crop, model (batch
+  1), with the independent steps of the frame run concurrently (``FramePreprocessor.pair``
+  with a thread pool: both decodes and the projection in parallel, the projection also
+  overlapping the flow); ``latency_ms_full_engine_serial`` is the plain sum of the stages,
+  split in ``latency_full_engine_stages_ms``. The model runs in the fastest (engine, precision) that meets the parity rule (fp32: <= 1e-4
   relative to torch fp32) or the RPE rule (bf16, int8: test RPE worse by <= 5 %, from the
   accuracy study in ``accuracy.json`` beside this file, written by
   ``benchmarks/bench_engine.py --accuracy``);
@@ -213,12 +216,30 @@ def _pipeline_latency(v: dict[str, Any], engine, repeats: int) -> dict[str, Any]
             "model": 1e3 * (t4 - t3),
         }
 
-    once(0)
-    runs = [once(r % (len(seq) - 1)) for r in range(repeats)]
-    full = [2 * x["read_crop"] + x["depth"] + x["flow"] + x["model"] for x in runs]
+    def concurrent(i: int, pool) -> float:
+        t0 = time.perf_counter()
+        pose = engine(prep.pair(i, pool))
+        assert pose.shape == (1, 3)
+        return 1e3 * (time.perf_counter() - t0)
+
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(max_workers=3, thread_name_prefix="engine-read") as pool:
+        once(0)
+        concurrent(0, pool)
+        runs, par = [], []
+        for r in range(repeats):  # interleaved: serial stages, then the concurrent form
+            runs.append(once(r % (len(seq) - 1)))
+            par.append(concurrent(r % (len(seq) - 1), pool))
+    serial = [2 * x["read_crop"] + x["depth"] + x["flow"] + x["model"] for x in runs]
     stream = [x["read_crop"] + x["depth"] + x["flow"] + x["model"] for x in runs]
     out = {f"{k}_ms": float(np.median([x[k] for x in runs])) for k in runs[0]}
-    return {**_spread("latency_ms", full), **_spread("stream_ms", stream), "stages": out}
+    return {
+        **_spread("latency_ms", par),
+        **_spread("serial_ms", serial),
+        **_spread("stream_ms", stream),
+        "stages": out,
+    }
 
 
 def _pipeline_fps(v: dict[str, Any], engine, runs: int) -> dict[str, Any]:
@@ -320,6 +341,9 @@ def measure_engine(
         "latency_ms_full_engine": lat["latency_ms"],
         "latency_ms_full_engine_min": lat["latency_ms_min"],
         "latency_ms_full_engine_max": lat["latency_ms_max"],
+        "latency_ms_full_engine_serial": lat["serial_ms"],
+        "latency_ms_full_engine_serial_min": lat["serial_ms_min"],
+        "latency_ms_full_engine_serial_max": lat["serial_ms_max"],
         "latency_ms_full_engine_stream": lat["stream_ms"],
         "latency_ms_full_engine_stream_min": lat["stream_ms_min"],
         "latency_ms_full_engine_stream_max": lat["stream_ms_max"],

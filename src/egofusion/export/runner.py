@@ -287,6 +287,27 @@ class FramePreprocessor:
             feeds["depth"] = depth
         return feeds
 
+    def pair(self, t: int, pool: Any | None = None) -> Feeds:
+        """The feeds of pair t -> t+1 from the files alone (2 images and 1 scan read).
+
+        With a thread pool (``concurrent.futures.Executor``) both images are decoded and the
+        scan projected concurrently, and the depth projection overlaps the flow; this is the
+        lowest latency for one frame pair. Without, the steps run one after another.
+        """
+        if pool is None:
+            return self.inputs(self.read(t), self.read(t + 1))
+        first, second = pool.submit(self.image, t), pool.submit(self.image, t + 1)
+        depth = pool.submit(self.depth, t) if self.config.depth else None
+        (rgb, a), (_, b) = first.result(), second.result()
+        feeds: Feeds = {}
+        if "rgb" in self.modalities:
+            feeds["rgb"] = rgb
+        if "flow" in self.modalities:
+            feeds["flow"] = self.flow(a, b)
+        if depth is not None:
+            feeds["depth"] = depth.result()
+        return feeds
+
     def pairs(self, stop: int | None = None) -> Iterator[tuple[int, Feeds]]:
         """``(t, feeds)`` for t = 0 .. N-2 (or ``stop - 1``), reading every frame once."""
         n = len(self) if stop is None else min(len(self), int(stop))
