@@ -274,8 +274,6 @@ def test_kill_9_leaves_no_orphans_and_rerun_completes(tmp_path):
     import sys
     import time
 
-    shm = Path("/dev/shm")
-    sems_before = set(shm.glob("sem.mp-*")) if shm.is_dir() else set()
     out = tmp_path / "killed"
     cmd = [sys.executable, "-m", "egofusion.data.synth.cli", "--preset", "tiny", "--out",
            str(out), "--sequences", "00,01", "--workers", "2", "--no-progress"]  # fmt: skip
@@ -291,14 +289,25 @@ def test_kill_9_leaves_no_orphans_and_rerun_completes(tmp_path):
         pytest.fail("the generator never started rendering")
     kids |= _descendants(proc.pid)
     assert len(kids) >= 2, "expected render worker processes"
+    sems = set()  # named semaphores these processes have mapped (other users' are not ours)
+    for pid in kids | {proc.pid}:
+        try:
+            maps = (Path("/proc") / str(pid) / "maps").read_text()
+        except OSError:
+            continue
+        for line in maps.splitlines():
+            if "/dev/shm/sem." in line and not line.endswith("(deleted)"):
+                sems.add(line[line.index("/dev/shm/") :])
     proc.send_signal(signal.SIGKILL)
     proc.wait()
     deadline = time.time() + 5
     while time.time() < deadline and any(_alive(k) for k in kids):
         time.sleep(0.1)
     assert not [k for k in kids if _alive(k)], "orphans survived the generator"
-    if shm.is_dir():
-        assert not (set(shm.glob("sem.mp-*")) - sems_before), "leaked semaphores"
+    deadline = time.time() + 5
+    while time.time() < deadline and any(Path(x).exists() for x in sems):
+        time.sleep(0.1)
+    assert not [x for x in sems if Path(x).exists()], "leaked semaphores"
     assert list(tmp_path.glob(".killed.tmp-*")), "the killed run left its temp folder"
     assert synth_main(cmd[3:]) == 0
     assert is_complete(out, "tiny", 0, ["00", "01"])

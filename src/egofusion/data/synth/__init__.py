@@ -1,11 +1,18 @@
 """Synthetic KITTI world: a procedural town rendered with Embree ray casting, written in KITTI's
 odometry layout, so the whole platform runs (and is tested) without the real data set.
 
-Stages, one file each: presets -> trajectory -> scene (+ textures) -> rig + render -> world
-(generate_world / ensure_world) -> cli (``egofusion-synth``).
+Stages, one file each: presets -> trajectory -> scene (+ textures) -> rig + render (+ sensors:
+the LiDAR and camera noise models) -> world (generate_world / ensure_world) -> cli
+(``egofusion-synth``).
 """
 
 from egofusion.data.synth.presets import PRESETS, SynthPreset, get_preset
+from egofusion.data.synth.sensors import (
+    DEFAULT_SENSOR_NOISE,
+    SENSOR_NOISE,
+    SensorNoise,
+    get_sensor_noise,
+)
 from egofusion.data.synth.world import (
     MANIFEST,
     SequenceWorld,
@@ -29,4 +36,8 @@ __all__ = [
     "parse_sequences",
     "world_dir",
     "MANIFEST",
+    "SENSOR_NOISE",
+    "DEFAULT_SENSOR_NOISE",
+    "SensorNoise",
+    "get_sensor_noise",
 ]
