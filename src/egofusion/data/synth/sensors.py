@@ -15,18 +15,22 @@ term                        default      source
 range noise (1 sigma)       2.0 cm       HDL-64E datasheet: "accuracy < 2 cm (1 sigma)"
 elevation bias, all beams   0.205 deg    KITTI's scans: KISS-ICP's ``correct_kitti_scan`` (and
                                          IMLS-SLAM, 0.22 deg) raise every point by this much
-per-beam elevation offset   0.05 deg     residual of the factory's per-laser calibration; an
-                                         eighth of the 0.43 deg beam spacing; gives the road
-                                         plane spread of REFERENCE.md (0.9-3.0 cm real)
-per-beam azimuth offset     0.04 deg     half the HDL-64E's 0.08 deg azimuth resolution
+per-beam elevation offset   0.05 deg     assumed residual of the per-laser factory calibration
+                                         (an eighth of the 0.43 deg beam spacing); with the range
+                                         noise it gives a road-plane spread of 1.0-1.3 cm,
+                                         inside REFERENCE.md's real 0.9-3.0 cm (perfect: 0.5)
+per-beam azimuth offset     0.04 deg     assumed: half the HDL-64E's 0.08 deg azimuth step
 dropped returns             soft SNR     echo ``reflectance * cos(incidence) / range^2``
                             threshold    against the preset's threshold, 50 % detected there,
                                          log-width 0.35; glass transmits 80 % of the beams
-reflectance noise           0.02         small, next to material contrasts of 0.05-0.85
-sweep residual              10 %         KITTI odometry scans are motion-compensated with
-                                         GPS/IMU, imperfectly; 1.0 = raw unsynced sweep
-shot noise: full well       10,000 e-    a 2006-era 1/2" CCD pixel (KITTI: Point Grey Flea2)
-read noise                  12 e-        same class of sensor
+reflectance noise           0.02         assumed; small next to material contrasts 0.05-0.85
+                                         (material reflectances: textures.REFLECTANCE)
+sweep residual              10 %         assumed: KITTI odometry scans are motion-compensated
+                                         with GPS/IMU, imperfectly (REFERENCE.md); 1.0 = raw
+                                         unsynced sweep ("kitti-unsynced")
+shot noise: full well       10,000 e-    assumed, typical of a 4.65 um CCD pixel such as the
+                                         Flea2's 1/2" Sony ICX267 (no datasheet value at hand)
+read noise                  12 e-        assumed, same class of sensor
 exposure time               <= 2 ms      KITTI setup paper: shutter adjusted dynamically,
                                          at most 2 ms; beyond that, analog gain
 auto exposure               mean 0.35    per-sequence log-gain spread 0.2, frame-to-frame
