@@ -352,6 +352,10 @@ def test_target_size_gives_the_training_crop_for_any_input_size(real_roots, tmp_
         assert entry.image_size == (144, 27)
         # Flow follows the horizontal factor 144 / 1152: 8 px -> 1 px.
         assert abs(_median_u(entry) + 1.0) < 0.2
+    # Asking for the crop a native build already has reuses that cache (same effective key).
+    native = _quiet_build(real_roots[(1241, 376)], "00", tmp_path, PrepConfig(depth=False))
+    same = PrepConfig(depth=False, target_size=native.image_size)
+    assert _quiet_build(real_roots[(1241, 376)], "00", tmp_path, same).path == native.path
 
 
 def test_sequence_without_poses(tmp_path):

@@ -114,7 +114,8 @@ class MissingModality(RuntimeError):
 
 @dataclass(frozen=True)
 class PrepConfig:
-    """What the preprocessing computes; every field is part of the cache key.
+    """What the preprocessing computes; every field decides the cache key (the resampling
+    through its effect: sizes, crop box and scaled P2).
 
     Args:
         flow, depth: compute the optional arrays (RGB, and targets and poses where ground truth
@@ -210,9 +211,11 @@ def _config_payload(config: PrepConfig) -> dict[str, Any]:
     cfg = asdict(config)
     cfg.pop("max_frames")  # n_frames is what matters
     cfg["degradation"] = None if config.degradation is None else config.degradation.key
-    cfg["target_size"] = None if config.target_size is None else list(config.target_size)
-    if config.target_size is not None:
-        cfg["image_scale"] = None  # target_size decides the scale
+    # The resampling enters the key as its effect (sizes, crop box, scaled P2), not as the two
+    # settings: a training cache at native size is reused by an evaluation that asks for the
+    # same crop through target_size.
+    cfg.pop("image_scale")
+    cfg.pop("target_size")
     if not config.flow:
         cfg.update(flow_method=None, flow_preset=None, raft_weights=None)
     elif config.flow_method.startswith("raft"):
