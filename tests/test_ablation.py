@@ -195,7 +195,7 @@ def assert_contracts(model, batch: dict) -> None:
             else dict(model.encoders.items())
         )
         members = (
-            {"early": model.modalities}
+            {"early": model.inputs}
             if isinstance(model, EarlyFusion)
             else model.branch_modalities
         )

@@ -11,7 +11,7 @@ import pytest
 
 pytestmark = pytest.mark.slow
 
-STUDIES = {"optimizer": 2, "batch_size": 3, "fusion": 3, "modality": 3}
+STUDIES = {"optimizer": 2, "batch_size": 3, "fusion": 3, "modality": 3, "fusion_vs_deepvo": 2}
 
 
 def study_overrides(cache_dir, sweep_dir, study, tiny_overrides):
@@ -24,15 +24,19 @@ def study_overrides(cache_dir, sweep_dir, study, tiny_overrides):
         "trainer.max_epochs=1",
         "encoder=test_tiny",
         "evaluation.baselines=[mean_motion]",
+        "seed=1",  # one seed per configuration here; the studies default to 3
     ]
 
 
 @pytest.mark.parametrize("study,configurations", sorted(STUDIES.items()))
 def test_study_runs_and_reports_one_row_per_configuration(
-    study, configurations, tiny_cache_dir, tmp_path, run_train
+    study, configurations, tiny_cache_dir, tmp_path, run_train, tiny_overrides
 ):
     sweep_dir = tmp_path / study
-    run_train([f"+study={study}", *study_overrides(tiny_cache_dir, sweep_dir, study)], cwd=tmp_path)
+    overrides = study_overrides(tiny_cache_dir, sweep_dir, study, tiny_overrides)
+    if study == "fusion_vs_deepvo":
+        overrides.append("data.window=2")
+    run_train([f"+study={study}", *overrides], cwd=tmp_path)
     jobs = [p for p in sweep_dir.iterdir() if (p / "metrics.json").is_file()]
     assert len(jobs) == configurations
     proc = subprocess.run(
@@ -47,6 +51,7 @@ def test_study_runs_and_reports_one_row_per_configuration(
     assert len(rows) == configurations
     assert (sweep_dir / "report.md").is_file()
     assert (sweep_dir / "report_plots" / "loss_curves.png").is_file()
+    assert "cannot rank" in (sweep_dir / "report.md").read_text()
 
 
 def test_robustness_study(tiny_cache_dir, tmp_path, tiny_overrides, run_train):

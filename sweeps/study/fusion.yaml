@@ -6,3 +6,5 @@ hydra:
   sweeper:
     params:
       fusion: early,intermediate,late
+      # Every configuration over 3 seeds (overridable: seed=1 or seed=1,2,3,4,5).
+      seed: 1,2,3
