@@ -68,6 +68,7 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--frames", type=int, nargs="+", default=[100, 400])
     ap.add_argument("--before", default=None, help=f"also run cache.py at this rev ({BEFORE_REV})")
     ap.add_argument("--kiss-icp", action="store_true")
+    ap.add_argument("--no-prep", action="store_true", help="skip preprocessing (KISS-ICP only)")
     ap.add_argument("--work", type=Path, default=None)
     args = ap.parse_args(argv)
     repo = str(Path(__file__).resolve().parents[1])
@@ -85,8 +86,9 @@ def main(argv: list[str] | None = None) -> dict:
             texture_scales=MULTISCALE_TEXTURE,
         )
         row = out[str(n)] = {}
-        row["after"] = _run(_PREP, str(root), str(work / f"cache{n}"), "-", repo)
-        print(n, "after", row["after"], flush=True)
+        if not args.no_prep:
+            row["after"] = _run(_PREP, str(root), str(work / f"cache{n}"), "-", repo)
+            print(n, "after", row["after"], flush=True)
         if args.before:
             row["before"] = _run(_PREP, str(root), str(work / f"old{n}"), args.before, repo)
             print(n, "before", row["before"], flush=True)
