@@ -57,3 +57,82 @@ def test_eval_checkpoint_with_degradations(tiny_cache_dir, tmp_path, tiny_overri
     blurred = json.loads((eval_dir / "robustness" / "blur-1.5-s0" / "metrics.json").read_text())
     # Flow was recomputed from blurred images, so the predictions differ from the clean ones.
     assert blurred["fusion"]["09"]["rpe_trans"] != metrics["fusion"]["09"]["rpe_trans"]
+
+
+def _eval(run_train, ckpt, root, out, cwd, *extra):
+    return run_train(
+        [
+            f"ckpt_path={ckpt}",
+            "data=kitti",
+            f"data.root={root}",
+            "data.test_sequences=[11,12]",
+            "data.num_workers=0",
+            f"data.cache_dir={cwd / 'cache'}",
+            f"hydra.run.dir={out}",
+            *extra,
+        ],
+        cwd=cwd,
+        script="eval.py",
+    )
+
+
+@pytest.fixture(scope="module")
+def real_sized_root(tmp_path_factory):
+    """KITTI-sized recordings: 11 without poses (1241x376), 12 with poses (1242x375), ~120k
+    points a scan, as real image_2 PNGs and Velodyne scans are."""
+    from egofusion.testing.kitti_fixture import write_kitti_sequence
+
+    root = tmp_path_factory.mktemp("kitti_real_sized")
+    write_kitti_sequence(
+        root, "11", n_frames=6, size=(1241, 376), with_poses=False, realistic_scan=True
+    )
+    write_kitti_sequence(root, "12", n_frames=6, size=(1242, 375), realistic_scan=True, seed=1)
+    return root
+
+
+def test_eval_predicts_sequences_without_poses_at_the_training_resolution(
+    tiny_run, real_sized_root, tmp_path, run_train
+):
+    out = tmp_path / "blind"
+    proc = _eval(run_train, tiny_run / "checkpoints" / "best.ckpt", real_sized_root, out, tmp_path)
+    log = (
+        proc.stderr + (out / "eval.log").read_text() if (out / "eval.log").exists() else proc.stderr
+    )
+    for seq in ("11", "12"):
+        rows = (out / "predictions" / f"{seq}.txt").read_text().splitlines()
+        assert len(rows) == 6 and all(len(r.split()) == 12 for r in rows)
+    assert len((out / "submission" / "11.txt").read_text().splitlines()) == 6
+    assert not (out / "submission" / "12.txt").exists()  # 12 has ground truth: metrics instead
+    assert (out / "predictions" / "kiss_icp" / "11.txt").is_file()
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert set(metrics["fusion"]) == {"12", "mean"}
+    assert "no ground truth" in log
+    # Resampled to the training crop: predictions are of the training data's scale, not 8x.
+    import numpy as np
+
+    from egofusion.data.kitti import read_poses
+
+    steps = np.diff(read_poses(out / "predictions" / "11.txt")[:, :3, 3], axis=0)
+    assert np.linalg.norm(steps, axis=1).max() < 5.0
+
+
+def test_same_checkpoint_gives_identical_metrics_under_another_seed_and_preset(
+    tiny_run, real_sized_root, tmp_path, run_train
+):
+    ckpt = tiny_run / "checkpoints" / "best.ckpt"
+    a, b = tmp_path / "a", tmp_path / "b"
+    _eval(run_train, ckpt, real_sized_root, a, tmp_path, "evaluation.baselines=[]")
+    _eval(
+        run_train,
+        ckpt,
+        real_sized_root,
+        b,
+        tmp_path,
+        "evaluation.baselines=[]",
+        "seed=7",
+        "data.preset=default",
+        "data.train_sequences=[00]",
+    )
+    ma = json.loads((a / "metrics.json").read_text())
+    mb = json.loads((b / "metrics.json").read_text())
+    assert ma["fusion"]["12"] == mb["fusion"]["12"]

@@ -16,6 +16,7 @@ import logging
 import os
 import pickle
 import shutil
+import warnings
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -96,7 +97,9 @@ class BestCheckpoint(ModelCheckpoint):
 
     def load_state_dict(self, state_dict: dict[str, Any]) -> None:
         previous_dir = state_dict.get("dirpath")
-        super().load_state_dict(state_dict)
+        with warnings.catch_warnings():  # "dirpath has changed ... won't be reloaded": it is, below
+            warnings.filterwarnings("ignore", message=".*dirpath has changed.*")
+            super().load_state_dict(state_dict)
         if self.monitor is None or previous_dir is None or previous_dir == self.dirpath:
             return
         score = state_dict.get("best_model_score")
