@@ -309,6 +309,8 @@ def test_kill_9_leaves_no_orphans_and_rerun_completes(tmp_path):
         time.sleep(0.1)
     assert not [x for x in sems if Path(x).exists()], "leaked semaphores"
     assert list(tmp_path.glob(".killed.tmp-*")), "the killed run left its temp folder"
-    assert synth_main(cmd[3:]) == 0
+    rerun = cmd[3:]
+    rerun[rerun.index("--workers") + 1] = "1"  # in this process: no spawn start-up
+    assert synth_main(rerun) == 0
     assert is_complete(out, "tiny", 0, ["00", "01"])
     assert not list(tmp_path.glob(".killed.tmp-*"))
