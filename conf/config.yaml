@@ -15,6 +15,8 @@ defaults:
   - logger: tensorboard
   - experiment: null
   - hparams_search: null
+  # `python train.py --help`: a short header (conf/hydra/help/egofusion.yaml).
+  - override hydra/help: egofusion
 
 task_name: train
 seed: 42
@@ -57,9 +59,10 @@ evaluation:
 
 hydra:
   run:
-    dir: outputs/${now:%Y-%m-%d}/${now:%H-%M-%S}
+    # <time>.<microseconds>-<pid>: one folder per process, even for runs started together.
+    dir: outputs/${now:%Y-%m-%d}/${now:%H-%M-%S.%f}-${pid:}
   sweep:
-    dir: outputs/multirun/${now:%Y-%m-%d}/${now:%H-%M-%S}
+    dir: outputs/multirun/${now:%Y-%m-%d}/${now:%H-%M-%S.%f}-${pid:}
     # Job folders are named by their overrides (e.g. `fusion=late,seed=1`).
     subdir: ${hydra:job.override_dirname}
   job:

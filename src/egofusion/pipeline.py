@@ -278,11 +278,36 @@ def best_checkpoint(trainer) -> Any | None:
 
 
 def test_trainer(cfg: DictConfig, trainer, run_dir: Path):
-    """A one-device trainer for the test stage of a multi-process fit (same logger)."""
+    """A one-device trainer for the test stage of a multi-process fit (same logger).
+
+    After ``ddp_spawn``/``ddp_fork`` this runs in the launching process, which gets rank 0's
+    weights and ``trainer.checkpoint_callback.best_model_path`` back from Lightning but not the
+    module's Python state: the validation history (summary.json, the optimised metric) is read
+    back from rank 0's newest checkpoint in the run's checkpoint folder.
+    """
     if trainer.world_size == 1:
         return trainer
     import lightning.pytorch as pl
 
+    from egofusion.training.checkpoint import AtomicCheckpointIO, CheckpointError, load_checkpoint
+    from egofusion.training.module import CHECKPOINT_KEY
+
+    module = trainer.lightning_module
+    if module is not None and not getattr(module, "val_history", None):
+        files = {
+            path
+            for cb in trainer.checkpoint_callbacks
+            if cb.dirpath and Path(cb.dirpath).is_dir()
+            for path in Path(cb.dirpath).glob("*.ckpt")
+        }
+        for path in sorted(files, key=lambda p: p.stat().st_mtime, reverse=True):
+            try:
+                block = load_checkpoint(path, mmap=True).get(CHECKPOINT_KEY) or {}
+            except CheckpointError as err:
+                log.warning("validation history: %s", err)
+                continue
+            module.val_history = list(block.get("val_history", []))
+            break
     return pl.Trainer(
         accelerator=cfg.trainer.accelerator,
         devices=1,
@@ -292,6 +317,8 @@ def test_trainer(cfg: DictConfig, trainer, run_dir: Path):
         enable_checkpointing=False,
         default_root_dir=str(run_dir),
         enable_progress_bar=True,
+        # Reads egofusion's checkpoints (their egofusion block holds numpy scalars).
+        plugins=[AtomicCheckpointIO()],
     )
 
 
@@ -422,11 +449,17 @@ def run_baselines(names: Sequence[str], datamodule, cache_dir: Path) -> dict[str
 
 
 def tensorboard_writer(trainer) -> Any | None:
+    """The ``SummaryWriter`` of the trainer's TensorBoard logger, or None without one."""
+    logger = _tensorboard_logger(trainer)
+    return None if logger is None else logger.experiment
+
+
+def _tensorboard_logger(trainer) -> Any | None:
     from lightning.pytorch.loggers import TensorBoardLogger
 
     for lg in trainer.loggers:
         if isinstance(lg, TensorBoardLogger):
-            return lg.experiment
+            return lg
     return None
 
 
@@ -549,13 +582,33 @@ def run_hparams(cfg: DictConfig) -> dict[str, Any]:
     }
 
 
-# Scalar tags the HPARAMS tab shows as metric columns; each is logged as a real series
-# elsewhere (val/* every epoch, test/mean/* at the end), so no lone hp/* scalars are written.
-HPARAM_METRICS = (MONITOR, "val/rpe_trans", "val/rpe_rot", *(f"test/mean/{k}" for k in METRIC_KEYS))
+# The series the HPARAMS tab shows first, as Lightning names them (the TensorBoard logger
+# renames them: loss/train, loss/val, metrics/val/*). Each is a real series, logged every epoch;
+# test/mean/* is logged once at the end. No lone hp/* scalars are written.
+HPARAM_METRICS = (
+    "train/loss_epoch",
+    "val/loss",
+    MONITOR,
+    "val/rpe_trans",
+    "val/rpe_rot",
+    *(f"test/mean/{k}" for k in METRIC_KEYS),
+)
 
 
 def log_hparams(cfg: DictConfig, trainer, module, metrics: Mapping[str, Any]) -> None:
-    """Config text, the train-vs-val chart and the HPARAMS row of this run (TensorBoard)."""
+    """TEXT (config, test metrics), CUSTOM SCALARS layout and the HPARAMS row of this run.
+
+    Only the session start and end of the HPARAMS plugin are written, not the experiment
+    summary that ``torch.utils.tensorboard``'s ``add_hparams`` adds. TensorBoard reads an
+    experiment summary from one arbitrary run and takes its columns as they are, unmarked, so
+    the first five by name were shown (batch_size, encoder, fusion, ...) and the swept ones were
+    hidden. Without one it builds the columns from every run's values: the domains of the
+    string hyperparameters, the ranges of the numbers, and which hyperparameters differ between
+    runs (the swept ones), which it shows first. The metric columns are the runs' scalar series;
+    the first five by name are loss/train, loss/val and metrics/val/{rpe_rot,rpe_trans,score}.
+    The row is named by ``_run_label`` (the overrides of a multirun job), not by its path.
+    """
+    from tensorboard.plugins.hparams.plugin_data_pb2 import HParamsPluginData
     from torch.utils.tensorboard.summary import hparams
 
     writer = tensorboard_writer(trainer)
@@ -563,63 +616,80 @@ def log_hparams(cfg: DictConfig, trainer, module, metrics: Mapping[str, Any]) ->
         return
     text = OmegaConf.to_yaml(cfg, resolve=True)
     writer.add_text("config", "```yaml\n" + text + "\n```", 0)
-    writer.add_custom_scalars(
-        {
-            "loss": {
-                "train vs val loss, per epoch": [
-                    "Multiline",
-                    ["train/loss_epoch", "val/loss"],
-                ],
-                "val/score, per epoch": ["Multiline", [MONITOR]],
-            }
-        }
-    )
-    name = method_name(module.model)
-    mean = metrics.get(name, {}).get("mean", {})
-    values = {MONITOR: None}
-    best = module.best_validation("score")
-    if best is not None:
-        values = {MONITOR: best["score"], "val/rpe_trans": best["rpe_trans"], "val/rpe_rot": best["rpe_rot"]}
-    for key in METRIC_KEYS:
-        if mean.get(key) is not None and math.isfinite(mean[key]):
-            values[f"test/mean/{key}"] = float(mean[key])
-    metric_dict = {k: float(v) for k, v in values.items() if v is not None}
-    flat = run_hparams(cfg)
-    domains = _discrete_domains(cfg, flat)
-    exp, ssi, sei = hparams(flat, metric_dict or {MONITOR: math.nan}, hparam_domain_discrete=domains)
-    for summary in (exp, ssi, sei):
+    table = _metrics_markdown(metrics)
+    if table:
+        writer.add_text("test metrics", table, 0)
+    writer.add_custom_scalars(_custom_scalars_layout(_tensorboard_logger(trainer)))
+    _, start, end = hparams(run_hparams(cfg), {})
+    value = start.value[0]
+    data = HParamsPluginData.FromString(value.metadata.plugin_data.content)
+    data.session_start_info.group_name = _run_label()
+    value.metadata.plugin_data.content = data.SerializeToString()
+    for summary in (start, end):
         writer.file_writer.add_summary(summary)
     writer.flush()
 
 
-def _discrete_domains(cfg: DictConfig, flat: Mapping[str, Any]) -> dict[str, list[Any]]:
-    """Domains of the swept string/int hyperparameters, so HPARAMS shows their columns."""
-    domains: dict[str, list[Any]] = {}
+def _run_label() -> str:
+    """The run's short name in HPARAMS: a multirun job's overrides and its sweep's start time
+    (``optimizer=sgd (21-30-05)``), else the run folder's name."""
     try:
         from hydra.core.hydra_config import HydraConfig
 
-        params = dict(HydraConfig.get().sweeper.get("params") or {})
+        run_dir = Path(HydraConfig.get().runtime.output_dir)
     except Exception:  # noqa: BLE001 - outside Hydra
-        params = {}
-    aliases = {"optimizer": "optimizer", "fusion": "fusion", "encoder": "encoder", "seed": "seed",
-               "data.batch_size": "batch_size", "data.modalities": "modalities"}
-    for key, name in aliases.items():
-        value = flat.get(name)
-        if key in params and isinstance(value, str | int) and not isinstance(value, bool):
-            spec = str(params[key])
-            if "(" in spec:  # interval(...), range(...): not a discrete list
-                continue
-            options = [o.strip() for o in spec.split(",") if o.strip()]
-            if name in ("optimizer", "fusion", "encoder"):
-                domains[name] = sorted({str(value), *options})
-            elif isinstance(value, int):
-                try:
-                    domains[name] = sorted({value, *(int(o) for o in options)})
-                except ValueError:
-                    pass
-            else:
-                domains[name] = sorted({str(value), *options})
-    return domains
+        return ""
+    if _is_multirun():
+        return f"{run_dir.name} ({run_dir.parent.name[:8]})"
+    return run_dir.name
+
+
+def _custom_scalars_layout(logger: Any | None) -> dict[str, dict[str, list[Any]]]:
+    """CUSTOM SCALARS: per-epoch charts (x = epochs completed), one colour per run.
+
+    The first chart overlays train and val: a marker per tag, named in the Matches list under
+    the chart. The single-tag charts stay readable with many runs (one line per run).
+    """
+    import re
+
+    tag = getattr(logger, "tag", lambda name: name)
+
+    def only(*names: str) -> list[str]:
+        return ["^(" + "|".join(re.escape(tag(n)) for n in names) + ")$"]
+
+    train, val = "train/loss_epoch", "val/loss"
+    return {
+        "loss per epoch: train vs val": {
+            f"{tag(train)} and {tag(val)}": ["Multiline", only(train, val)],
+            f"{tag(train)}": ["Multiline", only(train)],
+            f"{tag(val)}": ["Multiline", only(val)],
+        },
+        "validation metrics per epoch": {
+            f"{tag(MONITOR)} [-]": ["Multiline", only(MONITOR)],
+            f"{tag('val/rpe_trans')} [m]": ["Multiline", only("val/rpe_trans")],
+            f"{tag('val/rpe_rot')} [deg]": ["Multiline", only("val/rpe_rot")],
+        },
+        "loss terms per epoch: train vs val": {
+            f"loss_{part}": ["Multiline", only(f"train/loss_{part}", f"val/loss_{part}")]
+            for part in ("trans", "rot")
+        },
+    }
+
+
+def _metrics_markdown(metrics: Mapping[str, Any]) -> str:
+    """The test metrics (mean over the test sequences) as a markdown table for TEXT."""
+    if not metrics:
+        return ""
+    head = "| method | " + " | ".join(f"{k} [{METRIC_UNITS[k]}]" for k in METRIC_KEYS) + " |"
+    rows = [head, "|---" * (len(METRIC_KEYS) + 1) + "|"]
+    for method, per_seq in metrics.items():
+        mean = per_seq.get("mean", {})
+        cells = (
+            "nan" if mean.get(k) is None or not math.isfinite(mean[k]) else f"{mean[k]:.4g}"
+            for k in METRIC_KEYS
+        )
+        rows.append(f"| {method} | " + " | ".join(cells) + " |")
+    return "\n".join(rows)
 
 
 def optimized_value(key: str, module, metrics: Mapping[str, Any]) -> float:
