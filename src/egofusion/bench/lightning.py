@@ -146,8 +146,14 @@ def measure_lightning_over_plain(s: BenchSettings) -> dict[str, Any]:
         [x["samples_per_s_total_time"] for x in light],
         [x["samples_per_s_total_time"] for x in plain],
     )
+    # The fixed cost Lightning (and EgomotionModule's self.log calls) adds to every step.
+    overhead_ms = [
+        1e3 * (median(a["periods_s"]) - median(b["periods_s"]))
+        for a, b in zip(light, plain, strict=True)
+    ]
     return {
         **spread("lightning_over_plain", per_rep),
+        **spread("lightning_overhead_ms_per_step", overhead_ms),
         "lightning_samples_per_s": median(x["samples_per_s"] for x in light),
         "plain_samples_per_s": median(x["samples_per_s"] for x in plain),
         "plain_samples_per_s_per_repeat": [x["samples_per_s"] for x in plain],

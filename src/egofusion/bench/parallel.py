@@ -16,6 +16,7 @@ import json
 import os
 import subprocess
 import sys
+import tempfile
 import time
 from typing import Any
 
@@ -63,11 +64,13 @@ class _Job:
         code = (
             "import sys; from egofusion.bench.parallel import _job_child; _job_child(sys.argv[1])"
         )
+        # stderr to a file, not a pipe nobody reads until the end (a full pipe would block).
+        self.stderr = tempfile.TemporaryFile(mode="w+")
         self.proc = subprocess.Popen(
             [sys.executable, "-c", code, json.dumps(spec)],
             stdin=subprocess.PIPE,
             stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE,
+            stderr=self.stderr,
             text=True,
             env=env,
         )
@@ -77,7 +80,8 @@ class _Job:
         line = self.proc.stdout.readline()
         if not line:
             self.proc.wait()
-            err = self.proc.stderr.read()[-2000:] if self.proc.stderr else ""
+            self.stderr.seek(0)
+            err = self.stderr.read()[-2000:]
             raise RuntimeError(f"parallel_jobs child exited (rc {self.proc.returncode}):\n{err}")
         return json.loads(line)
 
@@ -95,6 +99,7 @@ class _Job:
             except (OSError, subprocess.TimeoutExpired):
                 self.proc.kill()
                 self.proc.wait()
+        self.stderr.close()
 
 
 def _release(jobs: list[_Job]) -> dict[str, float]:
