@@ -58,9 +58,24 @@ def project_lidar(
     wins (z-buffer); pixels without a return are 0.
     """
     W, H = (int(s) for s in image_size)
-    u, v, w = project_points(points_velo, P2, T_cam0_velo)
-    keep = np.isfinite(w) & (w > min_depth)
-    u, v, w = u[keep], v[keep], w[keep]
+    pts = np.asarray(points_velo)
+    if pts.ndim != 2 or pts.shape[1] not in (3, 4):
+        raise ValueError(f"points_velo must be (M, 3) or (M, 4), got {pts.shape}")
+    P2 = np.asarray(P2, dtype=np.float64)
+    T_cam0_velo = np.asarray(T_cam0_velo, dtype=np.float64)
+    if P2.shape != (3, 4) or T_cam0_velo.shape != (4, 4):
+        raise ValueError(
+            f"P2 must be (3, 4) and T_cam0_velo (4, 4), got {P2.shape}, {T_cam0_velo.shape}"
+        )
+    M = P2 @ T_cam0_velo  # (3, 4)
+    x, y, z = (pts[:, k].astype(np.float64) for k in range(3))
+    # The same arithmetic as project_points, but depth first: about half of a 360-degree scan
+    # is behind the camera and is dropped before the two other rows and the divisions.
+    w = M[2, 0] * x + M[2, 1] * y + M[2, 2] * z + M[2, 3]
+    keep = np.flatnonzero(w > min_depth)  # NaN compares False
+    x, y, z, w = x[keep], y[keep], z[keep], w[keep]
+    u = (M[0, 0] * x + M[0, 1] * y + M[0, 2] * z + M[0, 3]) / w
+    v = (M[1, 0] * x + M[1, 1] * y + M[1, 2] * z + M[1, 3]) / w
     col = np.floor(u + 0.5)
     row = np.floor(v + 0.5)
     inside = (col >= 0) & (col < W) & (row >= 0) & (row < H)
