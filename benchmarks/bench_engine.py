@@ -32,7 +32,9 @@ from pathlib import Path
 import numpy as np
 
 
-def accuracy_study(ckpt_path: str, calib_frames: int, work: Path, overrides: list[str]) -> dict:
+def accuracy_study(
+    ckpt_path: str, calib_frames: int, work: Path, overrides: list[str], percentile: bool = False
+) -> dict:
     import torch
 
     from egofusion.data.kitti import open_sequence
@@ -58,7 +60,7 @@ def accuracy_study(ckpt_path: str, calib_frames: int, work: Path, overrides: lis
     fp32 = export_onnx(model, meta, work / "model.onnx")
     idx = calibration_indices(dm.splits["train"], calib_frames)
     int8 = {}
-    for method in ("minmax", "percentile"):
+    for method in ("minmax", "percentile") if percentile else ("minmax",):
         feeds = cache_feeds(dm.entries, idx, meta.modalities)
         int8[method] = quantize_int8(
             fp32, work / f"model.int8-{method}.onnx", feeds, meta, method=method
@@ -136,13 +138,14 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--accuracy", metavar="CKPT")
     p.add_argument("--calib-frames", type=int, default=64)
     p.add_argument("--write-accuracy", action="store_true")
+    p.add_argument("--percentile", action="store_true", help="also percentile calibration")
     p.add_argument("overrides", nargs="*", help="data.key=value for the checkpoint's data")
     a = p.parse_args(argv)
     work = a.work or Path(tempfile.mkdtemp(prefix="bench-engine-"))
     work.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     if a.accuracy:
-        out = accuracy_study(a.accuracy, a.calib_frames, work, a.overrides)
+        out = accuracy_study(a.accuracy, a.calib_frames, work, a.overrides, a.percentile)
         if a.write_accuracy:
             from egofusion.atomic import atomic_write_text
             from egofusion.export.bench import ACCURACY_FILE
