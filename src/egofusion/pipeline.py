@@ -14,6 +14,7 @@ from __future__ import annotations
 import logging
 import math
 import os
+import re
 import sys
 import warnings
 from collections.abc import Callable, Mapping, Sequence
@@ -85,15 +86,30 @@ def quiet_lightning() -> None:
     warnings.showwarning = _warning_as_log_line
 
 
+# Lightning's lines that say nothing to a user of this project: its advertising tips
+# (litlogger) and the accelerators a CPU or GPU machine lacks ("TPU available: False, ...").
+_NOISE = re.compile(r"litlogger|💡|^Tip:|^(TPU|HPU|IPU|MPS) available: False")
+
+
 def _drop_tips(record: logging.LogRecord) -> bool:
-    text = record.getMessage()
-    return "litlogger" not in text and "💡 Tip" not in text and "Tip:" not in text[:20]
+    """A ``logging`` filter: False for the lines of ``_NOISE``."""
+    return _NOISE.search(record.getMessage()) is None
 
 
 def _warning_as_log_line(message, category, filename, lineno, file=None, line=None) -> None:
+    """``warnings.showwarning``: one log line (first line of the message, category, file:line),
+    once per message and place. Python's own once-per-place registry is reset whenever a
+    library enters ``warnings.catch_warnings`` (Lightning, matplotlib), so it repeated them."""
     where = f"{Path(filename).parent.name}/{Path(filename).name}:{lineno}"
     text = str(message).strip().splitlines()[0] if str(message).strip() else category.__name__
+    key = (text, category.__name__, where)
+    if key in _WARNED:
+        return
+    _WARNED.add(key)
     logging.getLogger("egofusion.warnings").warning("%s (%s, %s)", text, category.__name__, where)
+
+
+_WARNED: set[tuple[str, str, str]] = set()
 
 
 def available_cores() -> int:
@@ -596,7 +612,7 @@ HPARAM_METRICS = (
 
 
 def log_hparams(cfg: DictConfig, trainer, module, metrics: Mapping[str, Any]) -> None:
-    """TEXT (config, test metrics), CUSTOM SCALARS layout and the HPARAMS row of this run.
+    """TEXT (test metrics, config), CUSTOM SCALARS layout and the HPARAMS row of this run.
 
     Only the session start and end of the HPARAMS plugin are written, not the experiment
     summary that ``torch.utils.tensorboard``'s ``add_hparams`` adds. TensorBoard reads an
@@ -617,8 +633,8 @@ def log_hparams(cfg: DictConfig, trainer, module, metrics: Mapping[str, Any]) ->
     text = OmegaConf.to_yaml(cfg, resolve=True)
     writer.add_text("config", "```yaml\n" + text + "\n```", 0)
     table = _metrics_markdown(metrics)
-    if table:
-        writer.add_text("test metrics", table, 0)
+    if table:  # "comparison" sorts before "config" in TEXT, as in comparison.md
+        writer.add_text("comparison", table, 0)
     writer.add_custom_scalars(_custom_scalars_layout(_tensorboard_logger(trainer)))
     _, start, end = hparams(run_hparams(cfg), {})
     value = start.value[0]
@@ -680,6 +696,7 @@ def _metrics_markdown(metrics: Mapping[str, Any]) -> str:
     """The test metrics (mean over the test sequences) as a markdown table for TEXT."""
     if not metrics:
         return ""
+    title = "Test metrics (3-DoF), mean over the test sequences\n\n"
     head = "| method | " + " | ".join(f"{k} [{METRIC_UNITS[k]}]" for k in METRIC_KEYS) + " |"
     rows = [head, "|---" * (len(METRIC_KEYS) + 1) + "|"]
     for method, per_seq in metrics.items():
@@ -689,7 +706,7 @@ def _metrics_markdown(metrics: Mapping[str, Any]) -> str:
             for k in METRIC_KEYS
         )
         rows.append(f"| {method} | " + " | ".join(cells) + " |")
-    return "\n".join(rows)
+    return title + "\n".join(rows)
 
 
 def optimized_value(key: str, module, metrics: Mapping[str, Any]) -> float:
@@ -726,14 +743,16 @@ def write_summary(run_dir: Path, optimized_metric: str, value: float, module) ->
 
 
 def print_summary(metrics: Mapping[str, Any], run_dir: Path) -> None:
+    """The test metrics table on stderr, units on a second header line so that it fits 80
+    columns (a log file or a narrow terminal) without cutting them; then the run folder."""
     from rich.console import Console
     from rich.markup import escape
     from rich.table import Table
 
-    table = Table(title="Test metrics (3-DoF), mean over the test sequences", caption=str(run_dir))
+    table = Table(title="Test metrics (3-DoF), mean over the test sequences")
     table.add_column("method")
     for key in METRIC_KEYS:
-        table.add_column(escape(f"{key} [{METRIC_UNITS[key]}]"), justify="right", no_wrap=True)
+        table.add_column(escape(f"{key}\n[{METRIC_UNITS[key]}]"), justify="right", no_wrap=True)
     for method, per_seq in metrics.items():
         mean = per_seq.get("mean", {})
         table.add_row(
@@ -743,7 +762,10 @@ def print_summary(metrics: Mapping[str, Any], run_dir: Path) -> None:
                 for k in METRIC_KEYS
             ),
         )
-    Console(file=sys.stderr, width=max(100, Console(file=sys.stderr).width)).print(table)
+    console = Console(file=sys.stderr)
+    console.print(table)
+    # One unbroken line, so that the path can be copied from a narrow terminal.
+    console.print(f"Run folder: {escape(str(run_dir))}", soft_wrap=True, highlight=False)
 
 
 def record_latest(run_dir: Path) -> None:

@@ -53,6 +53,15 @@ RUN_MARKERS = (
 TRAIN_TAGS = ("train/loss_epoch", "loss_epoch/train")
 VAL_TAGS = ("val/loss", "loss_epoch/val")
 VAL_RPE_TAGS = ("val/rpe_trans", "val/rpe_rot")
+# The tags egofusion's TensorBoard logger writes (conf/logger/tensorboard.yaml) -> the Lightning
+# names read here. Those series are logged at step = epochs completed, without an ``epoch`` tag.
+RENAMED_TAGS = {
+    "loss/train": "train/loss_epoch",
+    "loss/val": "val/loss",
+    "metrics/val/score": MONITOR,
+    "metrics/val/rpe_trans": "val/rpe_trans",
+    "metrics/val/rpe_rot": "val/rpe_rot",
+}
 PLOTS_DIR = "report_plots"  # the report's own output: never a run folder
 
 
@@ -259,6 +268,19 @@ def read_scalars(run_dir: PathLike) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     return {tag: merge_steps(ev) for tag, ev in events.items()}
 
 
+def lightning_names(
+    scalars: Mapping[str, tuple[np.ndarray, np.ndarray]],
+) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """``scalars`` under the Lightning names, with the 0-based ``epoch`` series that
+    ``_epoch_curve`` reads, for runs of egofusion's TensorBoard logger (``RENAMED_TAGS``)."""
+    if "epoch" in scalars or not any(tag in scalars for tag in RENAMED_TAGS):
+        return dict(scalars)
+    out = {RENAMED_TAGS.get(tag, tag): series for tag, series in scalars.items()}
+    steps = sorted({int(s) for tag in RENAMED_TAGS if tag in scalars for s in scalars[tag][0]})
+    out["epoch"] = (np.array(steps, dtype=int), np.array(steps, dtype=float) - 1)
+    return out
+
+
 def _epoch_curve(
     scalars: Mapping[str, tuple[np.ndarray, np.ndarray]], tags: Sequence[str]
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -328,7 +350,7 @@ def load_run(run_dir: PathLike, root: PathLike | None = None) -> Run:
         config = _read_yaml(path / ".hydra" / "config.yaml")
     metrics, problem = _read_metrics(path / "metrics.json")
     summary, _ = _read_json(path / "summary.json")
-    scalars = read_scalars(path)
+    scalars = lightning_names(read_scalars(path))
     train, val = _epoch_curve(scalars, TRAIN_TAGS), _epoch_curve(scalars, VAL_TAGS)
     return Run(
         path=path,

@@ -221,7 +221,7 @@ class EgomotionModule(pl.LightningModule):
 
     def on_train_epoch_end(self) -> None:
         opt = self.optimizers(use_pl_optimizer=False)
-        self.log("lr", opt.param_groups[0]["lr"], on_epoch=True)
+        self.log("train/lr", opt.param_groups[0]["lr"], on_epoch=True)
 
     def on_test_epoch_start(self) -> None:
         self._test_predictions = defaultdict(dict)
