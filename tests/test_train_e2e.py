@@ -14,7 +14,7 @@ def test_tiny_run_writes_every_output(tiny_run):
     run = tiny_run
     assert (run / "checkpoints" / "last.ckpt").is_file()
     assert (run / "checkpoints" / "best.ckpt").is_file()
-    events = list((run / "tensorboard").glob("events.out.tfevents.*"))
+    events = list(run.glob("events.out.tfevents.*"))  # one TensorBoard run per run folder
     assert events, "no TensorBoard events"
     metrics = json.loads((run / "metrics.json").read_text())
     assert {"fusion", "mean_motion", "kiss_icp"} <= set(metrics)
