@@ -387,6 +387,7 @@ def test_missing_depth_skip_warns_and_never_serves_zeros(tiny_cache_dir, tmp_pat
     with pytest.warns(MissingLidarWarning, match=r"sequence 03 .*skipping"):
         dm.prepare_data()
     dm.setup("fit")
+    dm.setup("test")
     assert "03" not in dm.train_sequences and dm.train_sequences == ["00", "01"]
     assert "03" not in dm.entries
     invalid = dm.stats.depth_invalid_value
