@@ -86,7 +86,12 @@ def test_engine_keys_optional(tmp_path, monkeypatch):
 
 def test_smoke_suite(tiny_cache_dir, tmp_path):
     settings = bench.BenchSettings.smoke(cache_dir=str(tiny_cache_dir))
-    result = bench.run(settings)
+    snapshots = []
+    result = bench.run(settings, partial=snapshots.append)
+    # One JSON-ready snapshot per measurement, for runs stopped part-way.
+    assert [len(x["details"]) for x in snapshots] == list(range(1, len(snapshots) + 1))
+    assert not snapshots[-1]["complete"] and "_entry" not in snapshots[-1]["details"]["prep"]
+    bench.write_json(tmp_path / "partial.json", snapshots[-1])
     for key, (op, _, _, _) in bench.TARGETS.items():
         if key not in result:
             assert key in targets.OPTIONAL and result["notes"], key
@@ -97,7 +102,7 @@ def test_smoke_suite(tiny_cache_dir, tmp_path):
             assert result[f"{key}_min"] <= value <= result[f"{key}_max"], key
         if op is not None:
             assert result["passed"][key] in (True, False), key
-    assert "engine_note" in result["notes"]  # smoke: engine=False
+    assert result["complete"] is True and "engine_note" in result["notes"]  # smoke: no engine
     assert result["latency_budget_ms"] == 100.0
     assert set(result["latency_split_ms_full"]) == {
         "read",

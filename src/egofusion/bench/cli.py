@@ -53,7 +53,8 @@ def main(argv: list[str] | None = None) -> int:
     def log(msg: str) -> None:
         print(f"[egofusion-bench {time.strftime('%H:%M:%S')}] {msg}", file=sys.stderr, flush=True)
 
-    result = run(settings, log)
+    partial = (lambda r: write_json(args.json, r)) if args.json else None
+    result = run(settings, log, partial)
     if args.json:
         write_json(args.json, result)
         log(f"wrote {args.json}")

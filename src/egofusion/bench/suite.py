@@ -69,8 +69,17 @@ def headline(measurement: Mapping[str, Any]) -> dict[str, Any]:
     return out
 
 
-def run(s: BenchSettings, log: Callable[[str], None] | None = None) -> dict[str, Any]:
-    """Every measurement with settings ``s``; returns the JSON-ready result dict."""
+def run(
+    s: BenchSettings,
+    log: Callable[[str], None] | None = None,
+    partial: Callable[[dict[str, Any]], None] | None = None,
+) -> dict[str, Any]:
+    """Every measurement with settings ``s``; returns the JSON-ready result dict.
+
+    ``partial(result)``, if given, receives the result so far (``"complete": False``, the
+    measurements done under ``details``) after each measurement, so that a run stopped on a
+    loaded machine still leaves its figures behind.
+    """
     import torch
 
     log = log or (lambda msg: None)
@@ -91,6 +100,11 @@ def run(s: BenchSettings, log: Callable[[str], None] | None = None) -> dict[str,
         now = time.perf_counter()
         seconds[name] = round(now - clock[0], 2)
         clock[0] = now
+        if partial is not None:
+            done = {k: {j: w for j, w in v.items() if not j.startswith("_")} for k, v in d.items()}
+            partial(
+                {**result, "complete": False, "details": done, "seconds_per_measurement": seconds}
+            )
         return d[name]
 
     work = Path(tempfile.mkdtemp(prefix="egofusion_bench_"))
@@ -143,6 +157,7 @@ def run(s: BenchSettings, log: Callable[[str], None] | None = None) -> dict[str,
     )
     notes = {k: v for part in d.values() for k, v in part.items() if k.endswith("_note")}
     result["notes"] = notes
+    result["complete"] = True
     result["passed"] = {
         k: passes(k, result[k]) for k, t in TARGETS.items() if t[0] is not None and k in result
     }
