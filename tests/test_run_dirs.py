@@ -168,11 +168,31 @@ def _assert_all_die(kids: set[int], grace: float = 20.0) -> None:
 
 
 @pytest.mark.slow
-def test_kill_9_of_a_first_run_leaves_no_orphans(tmp_path, tiny_overrides):
-    """A first run on an empty cache generates the world in worker processes; kill it there."""
-    overrides = tiny_overrides(tmp_path / "cache", tmp_path / "run")
+@pytest.mark.parametrize(
+    "workers",
+    [
+        pytest.param(["data.num_workers=2", "data.persistent_workers=true"], id="dataloader"),
+        pytest.param(
+            ["+data.prep_workers=2"],
+            id="cache_build",
+            marks=pytest.mark.xfail(
+                reason="data/cache.py build_caches: its spawned ProcessPoolExecutor workers "
+                "(and the resource tracker they hold) outlive a killed parent; they have no "
+                "PR_SET_PDEATHSIG/parent watchdog as synth/world.py's render workers do"
+            ),
+        ),
+    ],
+)
+def test_kill_9_of_a_first_run_leaves_no_orphans(tmp_path, tiny_overrides, workers):
+    """A first run on an empty cache (world, caches, training), killed as soon as it has two
+    child processes: cache builders (``data.prep_workers``) or DataLoader workers."""
+    overrides = [
+        o
+        for o in tiny_overrides(tmp_path / "cache", tmp_path / "run")
+        if not o.startswith(("data.num_workers=", "data.persistent_workers="))
+    ] + workers
     proc = _start_train(overrides, tmp_path)
-    kids = _kill_when(proc, lambda kids: len(kids) >= 2)  # the render workers are up
+    kids = _kill_when(proc, lambda kids: len(kids) >= 2)
     assert kids
     _assert_all_die(kids)
 
