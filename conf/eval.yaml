@@ -10,4 +10,4 @@ ckpt_path: ???
 
 hydra:
   run:
-    dir: outputs/eval/${now:%Y-%m-%d}/${now:%H-%M-%S}
+    dir: outputs/eval/${now:%Y-%m-%d}/${now:%H-%M-%S.%f}-${pid:}

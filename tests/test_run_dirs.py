@@ -172,15 +172,7 @@ def _assert_all_die(kids: set[int], grace: float = 20.0) -> None:
     "workers",
     [
         pytest.param(["data.num_workers=2", "data.persistent_workers=true"], id="dataloader"),
-        pytest.param(
-            ["+data.prep_workers=2"],
-            id="cache_build",
-            marks=pytest.mark.xfail(
-                reason="data/cache.py build_caches: its spawned ProcessPoolExecutor workers "
-                "(and the resource tracker they hold) outlive a killed parent; they have no "
-                "PR_SET_PDEATHSIG/parent watchdog as synth/world.py's render workers do"
-            ),
-        ),
+        pytest.param(["+data.prep_workers=2"], id="cache_build"),
     ],
 )
 def test_kill_9_of_a_first_run_leaves_no_orphans(tmp_path, tiny_overrides, workers):

@@ -130,13 +130,29 @@ def parallel_jobs(cfg: DictConfig) -> int:
         return 1
 
 
+def launcher_cpus_per_task() -> int | None:
+    """``hydra.launcher.cpus_per_task`` of a submitit launcher, when set."""
+    try:
+        from hydra.core.hydra_config import HydraConfig
+
+        value = HydraConfig.get().launcher.get("cpus_per_task")
+        return int(value) if value else None
+    except Exception:  # noqa: BLE001 - no Hydra context, or another launcher
+        return None
+
+
 def resolve_threads(cfg: DictConfig) -> int:
-    """``threads``: an int, or ``auto`` = cores / parallel jobs (OMP_NUM_THREADS wins if set)."""
+    """``threads``: an int, or ``auto``: OMP_NUM_THREADS if set, else the submitit launcher's
+    ``cpus_per_task``, else the cores this process may use divided by the jobs that run at
+    once (the joblib launcher's ``n_jobs``), so parallel jobs don't oversubscribe the CPU."""
     value = cfg.get("threads", "auto")
     if value not in (None, "auto"):
         return max(1, int(value))
     if os.environ.get("OMP_NUM_THREADS"):
         return max(1, int(os.environ["OMP_NUM_THREADS"]))
+    cpus = launcher_cpus_per_task()
+    if cpus is not None:
+        return max(1, min(cpus, available_cores()))
     return max(1, available_cores() // parallel_jobs(cfg))
 
 

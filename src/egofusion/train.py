@@ -13,6 +13,7 @@ import math
 from pathlib import Path
 
 import hydra
+from lightning.fabric.utilities.rank_zero import rank_zero_only
 from omegaconf import DictConfig, OmegaConf
 
 from egofusion import pipeline
@@ -31,7 +32,8 @@ def train(cfg: DictConfig) -> float:
     run_dir = _run_dir()
     pipeline.validate_config(cfg)
     pipeline.configure_runtime(cfg)
-    OmegaConf.save(cfg, run_dir / "config_resolved.yaml", resolve=True)
+    if rank_zero_only.rank == 0:  # every rank of a SLURM/torchrun DDP job runs this script
+        OmegaConf.save(cfg, run_dir / "config_resolved.yaml", resolve=True)
     datamodule = pipeline.build_datamodule(cfg)
     module = pipeline.build_module(cfg)
     ckpt_path = pipeline.resolve_checkpoint(cfg, run_dir)

@@ -856,10 +856,15 @@ def _combine(stats: np.ndarray) -> np.ndarray:
     )
 
 
-def _init_worker() -> None:
-    # One OpenCV thread per process: the processes already use the cores.
+def _init_worker(parent_pid: int | None = None) -> None:
+    # Die with the parent (kill -9 of train.py leaves no orphan workers), and one OpenCV
+    # thread per process: the processes already use the cores.
     import cv2
 
+    from egofusion.processes import die_with_parent
+
+    if parent_pid is not None:
+        die_with_parent(parent_pid)
     cv2.setNumThreads(1)
 
 
@@ -932,6 +937,7 @@ def build_caches(
                 min(num_workers, len(jobs)),
                 mp_context=get_context("spawn"),
                 initializer=_init_worker,
+                initargs=(os.getpid(),),
             ) as ex,
             _progress(progress) as bar,
         ):
