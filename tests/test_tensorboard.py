@@ -210,7 +210,8 @@ def test_multirun_hparams_columns_show_the_swept_parameter_first(
     first = experiment.hparam_infos[0]
     assert first.name == "optimizer" and first.differs
     assert sorted(v.string_value for v in first.domain_discrete.values) == ["adamw", "sgd"]
-    assert [h.name for h in experiment.hparam_infos if h.differs] == ["optimizer"]
+    # conf/optimizer/sgd.yaml has its own weight decay; nothing else differs.
+    assert [h.name for h in experiment.hparam_infos if h.differs] == ["optimizer", "weight_decay"]
     assert [m.name.tag for m in experiment.metric_infos][:5] == [
         "loss/train",
         "loss/val",
