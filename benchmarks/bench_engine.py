@@ -104,8 +104,14 @@ def accuracy_study(
         # The raw frames once through the runner's preprocessing; every variant on the same
         # inputs, so differences are the model's alone.
         all_feeds = [f for _, f in FramePreprocessor(seq, meta).pairs()]
+        # Batches of 32 (OpenVINO, compiled for batch 1, runs them frame by frame): batch
+        # size does not change a frame's result beyond float rounding.
+        batches = [
+            {m: np.concatenate([f[m] for f in all_feeds[i : i + 32]]) for m in meta.modalities}
+            for i in range(0, len(all_feeds), 32)
+        ]
         for name, run in variants.items():
-            preds[name][seq_id] = np.concatenate([run(f) for f in all_feeds]).astype(np.float64)
+            preds[name][seq_id] = np.concatenate([run(b) for b in batches]).astype(np.float64)
     for name in variants:
         per_seq = {}
         for seq_id, rel in preds[name].items():
