@@ -200,6 +200,8 @@ class EgomotionModule(pl.LightningModule):
             on_epoch=True,
             prog_bar=True,
             batch_size=batch_size,
+            # Epoch values averaged over DDP ranks (a no-op in one process); steps stay local.
+            sync_dist=not on_step,
         )
         for name in parts:
             if name != "loss":
@@ -209,6 +211,7 @@ class EgomotionModule(pl.LightningModule):
                     on_step=False,
                     on_epoch=True,
                     batch_size=batch_size,
+                    sync_dist=True,
                 )
         return loss
 
