@@ -84,6 +84,7 @@ def test_engine_keys_optional(tmp_path, monkeypatch):
     assert "engine_note" not in out
 
 
+@pytest.mark.slow  # about 80 s on an idle 2-core machine (subprocesses for parallel jobs, RSS)
 def test_smoke_suite(tiny_cache_dir, tmp_path):
     settings = bench.BenchSettings.smoke(cache_dir=str(tiny_cache_dir))
     snapshots = []
