@@ -186,7 +186,9 @@ def test_kill_9_of_a_first_run_leaves_no_orphans(tmp_path, tiny_overrides, worke
     proc = _start_train(overrides, tmp_path)
     kids = _kill_when(proc, lambda kids: len(kids) >= 2)
     assert kids
-    _assert_all_die(kids)
+    # Spawned cache builders tie themselves to the parent in their pool initializer, which runs
+    # once the child has re-imported the main module: allow for that import on a loaded machine.
+    _assert_all_die(kids, grace=90.0)
 
 
 @pytest.mark.slow
