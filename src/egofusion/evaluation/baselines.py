@@ -192,6 +192,7 @@ def run_kiss_icp(
     progress: bool = False,
     config: KISSConfig | None = None,
     max_frames: int | None = None,
+    correct_kitti_scan: bool = True,
 ) -> KissICPResult:
     """Run KISS-ICP over ``scans`` and return poses, per-frame timings and point counts.
 
@@ -203,6 +204,9 @@ def run_kiss_icp(
         progress: show a rich progress bar.
         config: a ready ``KISSConfig`` instead of the three arguments above.
         max_frames: use only the first ``max_frames`` scans (None: all).
+        correct_kitti_scan: apply KISS-ICP's own KITTI correction (the HDL-64E's ~0.22 deg
+            elevation bias, as its KITTI dataloader does), so the baseline runs as KISS-ICP
+            runs on KITTI; the synthetic world's LiDAR model carries the same bias.
 
     Returns camera-0 poses ``T_w_cam0 = Tr @ T_w_velo @ inv(Tr)``, re-anchored so the first
     is exactly identity (KISS-ICP starts at identity already; this only removes round-off).
@@ -215,6 +219,7 @@ def run_kiss_icp(
     if config is None:
         config = kiss_icp_config(max_range=max_range, deskew=deskew, voxel_size=voxel_size)
     odometry = KissICP(config=config)
+    correct = _kitti_correction() if correct_kitti_scan else None
     no_timestamps = np.empty(0, dtype=np.float64)  # KISS-ICP derives them if deskewing
 
     poses_velo, seconds, counts = [], [], []
@@ -223,6 +228,8 @@ def run_kiss_icp(
         if pts.ndim != 2 or pts.shape[1] not in (3, 4):
             raise ValueError(f"scan {i}: expected (M, 4) or (M, 3) points, got {pts.shape}")
         xyz = np.ascontiguousarray(pts[:, :3], dtype=np.float64)  # (M, 3) float64 for pybind
+        if correct is not None:
+            xyz = correct(xyz)
         t0 = time.perf_counter()
         odometry.register_frame(xyz, no_timestamps)
         seconds.append(time.perf_counter() - t0)
@@ -310,14 +317,26 @@ def kiss_icp_cache_key(
     return hashlib.sha256(blob).hexdigest()[:16]
 
 
+def _kitti_correction():
+    """KISS-ICP's ``_correct_kitti_scan`` (``(M, 3)`` float64 -> ``(M, 3)``)."""
+    from kiss_icp.pybind import kiss_icp_pybind
+
+    return lambda xyz: np.ascontiguousarray(
+        np.asarray(kiss_icp_pybind._correct_kitti_scan(kiss_icp_pybind._Vector3dVector(xyz)))
+    )
+
+
 def kiss_icp_cache_path(
     sequence: KittiSequence,
     cache_dir: str | os.PathLike,
     config: KISSConfig,
     max_frames: int | None = None,
+    correct_kitti_scan: bool = True,
 ) -> Path:
     """``<cache_dir>/baselines/kiss_icp/<seq>-<hash>.txt``."""
     key = kiss_icp_cache_key(sequence, config, max_frames)
+    if correct_kitti_scan:
+        key = hashlib.sha1(f"{key}:kitti-scan-correction".encode()).hexdigest()[: len(key)]
     return Path(cache_dir) / CACHE_SUBDIR / f"{sequence.seq_id}-{key}.txt"
 
 
@@ -364,6 +383,7 @@ def kiss_icp_trajectory_cached(
     voxel_size: float | None = None,
     progress: bool = False,
     max_frames: int | None = None,
+    correct_kitti_scan: bool = True,
 ) -> np.ndarray:
     """KISS-ICP trajectory ``(N, 4, 4)`` T_w_cam0 of ``sequence``, computed once and cached.
 
@@ -378,7 +398,7 @@ def kiss_icp_trajectory_cached(
     from egofusion.data.cache import file_lock, remove_dead_temp_files
 
     config = kiss_icp_config(max_range=max_range, deskew=deskew, voxel_size=voxel_size)
-    path = kiss_icp_cache_path(sequence, cache_dir, config, max_frames)  # raises: no velodyne
+    path = kiss_icp_cache_path(sequence, cache_dir, config, max_frames, correct_kitti_scan)
     n = _n_scans(sequence, max_frames)
     poses = _read_cached(path, n, sequence.seq_id)
     if poses is not None:
@@ -388,7 +408,13 @@ def kiss_icp_trajectory_cached(
         if poses is not None:
             return poses
         remove_dead_temp_files(path.parent)
-        result = run_kiss_icp(sequence, config=config, progress=progress, max_frames=n)
+        result = run_kiss_icp(
+            sequence,
+            config=config,
+            progress=progress,
+            max_frames=n,
+            correct_kitti_scan=correct_kitti_scan,
+        )
         _write_atomic(path, _poses_text(result.poses))
         meta = {
             "sequence": sequence.seq_id,
@@ -396,6 +422,7 @@ def kiss_icp_trajectory_cached(
             "frames": n,
             "kiss_icp": _kiss_icp_version(),
             "config": config.model_dump(),
+            "correct_kitti_scan": correct_kitti_scan,
             "seconds_per_frame": result.seconds_per_frame,
             "points_per_scan": float(result.points.mean()),
             "build_pid": os.getpid(),
