@@ -225,3 +225,35 @@ def test_a_model_trained_briefly_beats_mean_motion_on_its_training_frames(tiny_c
     model_err = float(torch.cat(errors).mean())
     mean_err = float(torch.cat(baseline).mean())
     assert np.isfinite(model_err) and model_err < 0.5 * mean_err, (model_err, mean_err)
+
+
+def test_bf16_mixed_trains_on_cpu(tiny_cache_dir, tmp_path, tiny_overrides, run_train):
+    run_dir = tmp_path / "bf16"
+    run_train(
+        [
+            *tiny_overrides(tiny_cache_dir, run_dir),
+            "trainer.precision=bf16-mixed",
+            "encoder=test_tiny",
+            "trainer.max_epochs=1",
+            "evaluation.baselines=[mean_motion]",
+        ],
+        cwd=tmp_path,
+    )
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert summary["value"] > 0 and summary["value"] < float("inf")
+
+
+def test_precision_auto_picks_bf16_only_with_native_support(monkeypatch):
+    from omegaconf import OmegaConf
+
+    from egofusion import pipeline
+    from egofusion.training import precision
+
+    cfg = OmegaConf.create({"trainer": {"precision": "auto"}})
+    monkeypatch.setattr(precision, "cpu_supports_bf16", lambda: True)
+    assert pipeline._resolve_precision(cfg) == "bf16-mixed"
+    monkeypatch.setattr(precision, "cpu_supports_bf16", lambda: False)
+    assert pipeline._resolve_precision(cfg) == "32-true"
+    assert (
+        pipeline._resolve_precision(OmegaConf.create({"trainer": {"precision": "32-true"}})) is None
+    )
