@@ -46,6 +46,8 @@ tiny_head = functools.partial(PerDofHeads, hidden=(16, 8), dropout=0.3)
 def make_batch(modalities, batch_size=B, h=H, w=W):
     gen = torch.Generator().manual_seed(0)
     batch = {m: torch.randn(batch_size, CHANNELS[m], h, w, generator=gen) for m in modalities}
+    if list(modalities) == ["rgb"]:  # RGB alone reads the frame pair (t, t+1)
+        batch["rgb_next"] = torch.randn(batch_size, 3, h, w, generator=gen)
     batch["target"] = torch.randn(batch_size, 3, generator=gen)
     return batch
 
@@ -252,7 +254,9 @@ def test_group_branches():
         "flow_depth": ("flow", "depth"),
     }
     assert group_branches(["flow", "depth"]) == {"flow_depth": ("flow", "depth")}
-    assert group_branches(["rgb"], "per_modality") == {"rgb": ("rgb",)}
+    # RGB alone is the frame pair (t, t+1): a motion signal (issue 10, item 5).
+    assert group_branches(["rgb"], "per_modality") == {"rgb_pair": ("rgb", "rgb_next")}
+    assert group_branches(["rgb"]) == {"rgb_pair": ("rgb", "rgb_next")}
     assert list(group_branches(["rgb", "flow", "depth"], "per_modality")) == [
         "rgb",
         "flow",
@@ -285,9 +289,11 @@ STAGES = [
 @pytest.mark.parametrize("modalities", SUBSETS, ids="+".join)
 def test_every_stage_and_subset_outputs_pose(stage, grouping, modalities):
     model = _build(stage, modalities, grouping)
-    assert model.window == 1 and model.pair_rgb is False
+    rgb_only = list(modalities) == ["rgb"]
+    assert model.window == 1 and model.pair_rgb is rgb_only
     assert model.modalities == tuple(m for m in ("rgb", "flow", "depth") if m in modalities)
-    assert sum(model.branches.values()) == sum(CHANNELS[m] for m in modalities)
+    channels = 6 if rgb_only else sum(CHANNELS[m] for m in modalities)
+    assert sum(model.branches.values()) == channels
     out = model(make_batch(modalities))
     assert isinstance(out, PoseOutput)
     assert out.pose.shape == (B, 3)
@@ -399,7 +405,7 @@ def test_fusion_gradients_reach_every_encoder():
 def test_deepvo_window_output():
     model = DeepVO(window=2, lstm_hidden=16, width=0.0625)
     assert model.window == 2 and model.modalities == ("rgb",) and "rgb_next" in model.requires
-    assert model.pair_rgb and DeepVO(window=2, lstm_hidden=4, width=0.0625, pair_rgb=True).pair_rgb
+    assert model.pair_rgb and model.method_name == "deepvo"
     rgb = torch.randn(B, 2, 3, H, W)
     out = model({"rgb": rgb, "rgb_next": torch.randn_like(rgb)})
     assert isinstance(out, PoseOutput)

@@ -107,6 +107,17 @@ SLURM_TASK_5_OF_8 = {
     "SLURM_JOB_ID": "123456",
     "SLURM_JOB_NAME": "train",
 }
+@pytest.fixture(autouse=True)
+def _restore_rank_zero(monkeypatch):
+    """A Trainer built as SLURM task 5 sets Lightning's process-wide rank to 5; put it back,
+    or every later logger in this pytest process thinks it is not rank 0 and writes nothing."""
+    from lightning.fabric.utilities import rank_zero as fabric_rank_zero
+    from lightning.pytorch.utilities import rank_zero as pl_rank_zero
+
+    for fn in {fabric_rank_zero.rank_zero_only, pl_rank_zero.rank_zero_only}:
+        monkeypatch.setattr(fn, "rank", getattr(fn, "rank", 0), raising=False)
+
+
 # trainer=ddp as it is, but on CPU so that the Trainer builds here.
 ON_CPU = ["trainer.accelerator=cpu", "trainer.precision=32-true", "trainer.sync_batchnorm=false"]
 
