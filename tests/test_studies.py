@@ -25,6 +25,8 @@ def study_overrides(cache_dir, sweep_dir, study, tiny_overrides):
         "encoder=test_tiny",
         "evaluation.baselines=[mean_motion]",
         "seed=1",  # one seed per configuration here; the studies default to 3
+        # The test's many overrides would name job folders past the 255-character limit.
+        "hydra.sweep.subdir=job${hydra:job.num}",
     ]
 
 
