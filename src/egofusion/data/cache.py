@@ -73,6 +73,7 @@ import numpy as np
 from egofusion.data.crop import ResamplePlan, resample_plan
 from egofusion.data.degradation import Degradation
 from egofusion.geometry import relative_targets
+from egofusion.processes import die_with_parent
 
 __all__ = [
     "CACHE_FORMAT_VERSION",
@@ -856,19 +857,15 @@ def _combine(stats: np.ndarray) -> np.ndarray:
     )
 
 
-def _init_worker(parent_pid: int | None = None) -> None:
-    # Die with the parent (kill -9 of train.py leaves no orphan workers), and one OpenCV
-    # thread per process: the processes already use the cores.
+def _init_worker() -> None:
+    # One OpenCV thread per process: the processes already use the cores.
     import cv2
 
-    from egofusion.processes import die_with_parent
-
-    if parent_pid is not None:
-        die_with_parent(parent_pid)
     cv2.setNumThreads(1)
 
 
 def _build_worker(args: tuple) -> tuple[str, str | None, list[str]]:
+    _init_worker()
     root, seq_id, cache_dir, config, missing_modality, require_poses = args
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
@@ -936,7 +933,9 @@ def build_caches(
             ProcessPoolExecutor(
                 min(num_workers, len(jobs)),
                 mp_context=get_context("spawn"),
-                initializer=_init_worker,
+                # The initializer is a light module's function, so it runs (and the worker is
+                # tied to this process) before the heavy imports of the first task.
+                initializer=die_with_parent,
                 initargs=(os.getpid(),),
             ) as ex,
             _progress(progress) as bar,
