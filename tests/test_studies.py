@@ -11,7 +11,10 @@ import pytest
 
 pytestmark = pytest.mark.slow
 
-STUDIES = {"optimizer": 2, "batch_size": 3, "fusion": 3, "modality": 3, "fusion_vs_deepvo": 2}
+# fusion_vs_deepvo is left out: DeepVO's 5-pair windows don't fit the tiny preset's 10-frame
+# sequences and a shorter window would be applied to both arms; tests/test_configs.py composes
+# it and tests/test_deepvo_e2e.py runs DeepVO end to end.
+STUDIES = {"optimizer": 2, "batch_size": 3, "fusion": 3, "modality": 3}
 
 
 def study_overrides(cache_dir, sweep_dir, study, tiny_overrides):
@@ -36,8 +39,6 @@ def test_study_runs_and_reports_one_row_per_configuration(
 ):
     sweep_dir = tmp_path / study
     overrides = study_overrides(tiny_cache_dir, sweep_dir, study, tiny_overrides)
-    if study == "fusion_vs_deepvo":
-        overrides.append("data.window=2")
     run_train([f"+study={study}", *overrides], cwd=tmp_path)
     jobs = [p for p in sweep_dir.iterdir() if (p / "metrics.json").is_file()]
     assert len(jobs) == configurations
