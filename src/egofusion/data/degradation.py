@@ -1,8 +1,7 @@
 """Input degradations as preprocessing sees them: the dataclass the cache keys and applies.
 
-The definitions (and why they exist) are documented in :mod:`egofusion.evaluation.degrade`,
-which re-exports everything here and adds the parser of the ``degrade=[...]`` option. The
-dataclass lives in the data layer because ``data.cache.PrepConfig`` carries one: the data layer
+:mod:`egofusion.evaluation.degrade` re-exports everything here and adds the parser of the
+``degrade=[...]`` option (the robustness study, Table 4.3). The dataclass lives in the data layer because ``data.cache.PrepConfig`` carries one: the data layer
 must not import evaluation code (layers point one way).
 
 Each degradation is a pure function of ``(kind, strength, seed, frame_index)``: the random draws

@@ -5,26 +5,9 @@ contrast changes, Gaussian noise and blur on the RGB images, Gaussian noise on t
 Images are degraded *before* optical flow is computed, so the caller recomputes flow from the
 degraded pair; scans are degraded before they are projected to depth.
 
-Each degradation is a pure function of ``(kind, strength, seed, frame_index)``: the random draws
-for frame t come from ``numpy.random.default_rng((seed, kind, t))``, so frame t looks the same
-whether it is the first or the second image of a pair, and in every run.
-
-Definitions (``s`` = strength):
-
-==========================  ============================================================
-``brightness``              ``img * (1 + s)`` (torchvision's brightness factor ``1 + s``)
-``contrast``                ``m + (img - m) * (1 + s)``, ``m`` the image's mean luminance
-``brightness_contrast``     brightness, then contrast, both with factor ``1 + s``
-``noise``                   additive Gaussian, std ``s * 255`` grey levels, per pixel and channel
-``blur``                    ``cv2.GaussianBlur`` with sigma ``s`` pixels (kernel from sigma)
-``depth_noise``             Gaussian range noise, std ``s`` metres along each point's ray
-==========================  ============================================================
-
-Images are clipped to [0, 255] and rounded back to uint8. Negative ``s`` (> -1) darkens or
-flattens for the photometric kinds; the noise and blur kinds need ``s >= 0``.
-
-Numpy and OpenCV only. The :class:`Degradation` dataclass itself lives in
-:mod:`egofusion.data.degradation` (the cache keys it) and is re-exported here.
+The degradations themselves (definitions, seeding, clipping) live in
+:mod:`egofusion.data.degradation`, where the cache applies them; this module re-exports them
+and adds the parser of the ``degrade=[...]`` option.
 """
 
 from __future__ import annotations
