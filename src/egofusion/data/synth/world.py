@@ -23,7 +23,6 @@ import json
 import os
 import shutil
 import sys
-import threading
 import time
 import uuid
 from collections.abc import Iterable, Iterator
@@ -341,34 +340,14 @@ _TICKS = None  # the worker's progress queue (set by _init_worker)
 
 
 def _init_worker(queue, parent_pid: int) -> None:
-    """Worker start: die with the parent, keep the progress queue.
+    """Worker start: die with the parent (``egofusion.processes.die_with_parent``), keep the
+    progress queue. No multiprocessing Manager: its server process would outlive a killed
+    parent."""
+    from egofusion.processes import die_with_parent
 
-    ``PR_SET_PDEATHSIG`` (Linux) has the kernel SIGKILL this worker when its parent dies, even
-    by ``kill -9``; a daemon thread polling ``os.getppid()`` covers other systems and the race
-    where the parent died before the call. No multiprocessing Manager: its server process
-    would outlive a killed parent.
-    """
     global _TICKS
     _TICKS = queue
-    if sys.platform.startswith("linux"):
-        try:
-            import ctypes
-            import signal
-
-            libc = ctypes.CDLL(None, use_errno=True)
-            libc.prctl(1, int(signal.SIGKILL), 0, 0, 0)  # 1 = PR_SET_PDEATHSIG
-        except (OSError, AttributeError):
-            pass
-    if os.getppid() != parent_pid:
-        os._exit(1)
-
-    def watch() -> None:
-        while True:
-            time.sleep(0.5)
-            if os.getppid() != parent_pid:
-                os._exit(1)
-
-    threading.Thread(target=watch, daemon=True, name="parent-watchdog").start()
+    die_with_parent(parent_pid)
 
 
 def _worker(seq: str, preset: str | SynthPreset, seed: int, noise: str | SensorNoise,
