@@ -14,7 +14,7 @@ pytestmark = pytest.mark.slow
 # fusion_vs_deepvo is left out: DeepVO's 5-pair windows don't fit the tiny preset's 10-frame
 # sequences and a shorter window would be applied to both arms; tests/test_configs.py composes
 # it and tests/test_deepvo_e2e.py runs DeepVO end to end.
-STUDIES = {"optimizer": 2, "batch_size": 3, "fusion": 3, "modality": 3}
+STUDIES = {"optimizer": 2, "batch_size": 3, "fusion": 3, "modality": 3, "precision": 2}
 
 
 def study_overrides(cache_dir, sweep_dir, study, tiny_overrides):

@@ -2,8 +2,8 @@
 
 Model FLOP rates are reported against the peak of the precision they ran in (issue 15): an
 fp32 step against the fp32 ``torch.mm``, a bf16-autocast step against the bf16 one. The int8
-peak (``torch._int_mm``, int32 accumulation; a oneDNN/fbgemm quantized ``Linear`` where that
-is missing) is what an int8 engine could reach.
+peak (the fastest of ``torch._int_mm`` and oneDNN/x86 quantized ``Linear``, int32
+accumulation, raced at a small size first) is what an int8 engine could reach.
 """
 
 from __future__ import annotations
@@ -47,33 +47,84 @@ class GemmTimer:
         return 2.0 * self.n**3 / (time.perf_counter() - t0) / 1e9
 
 
-def _int8_matmul(n: int) -> tuple[Callable[[], Any], str]:
-    """An int8 x int8 product: ``torch._int_mm``, else a quantized Linear; raises if neither."""
+PROBE_N = 256  # size at which the int8 candidates are raced before the real timing
+
+
+def _int8_candidates(n: int) -> list[tuple[Callable[[], Any], str]]:
+    """Every int8 x int8 -> int32 product torch offers here, at size ``n``.
+
+    ``torch._int_mm`` first, then a quantized ``Linear`` for each quantized engine (oneDNN uses
+    AMX/VNNI int8 tiles, x86/fbgemm VNNI). A candidate that raises is left out.
+    """
     import torch
 
     g = torch.Generator().manual_seed(0)
     a = torch.randint(-128, 128, (n, n), dtype=torch.int8, generator=g)
     b = torch.randint(-128, 128, (n, n), dtype=torch.int8, generator=g)
-    errors = []
+    out: list[tuple[Callable[[], Any], str]] = []
     try:
-        torch._int_mm(a, b)
-        return (lambda: torch._int_mm(a, b)), "torch._int_mm int8 -> int32"
-    except (RuntimeError, AttributeError, NotImplementedError) as e:
-        errors.append(f"torch._int_mm: {e}")
+        small = a[:32, :32].contiguous()
+        torch._int_mm(small, small)  # does it run at all (cheap at any n)
+        out.append(((lambda: torch._int_mm(a, b)), "torch._int_mm int8 -> int32"))
+    except (RuntimeError, AttributeError, NotImplementedError):
+        pass
     try:
         import torch.ao.nn.quantized as nnq
+    except ImportError:
+        return out
+    supported = set(torch.backends.quantized.supported_engines)
+    for engine in ("onednn", "x86", "fbgemm"):
+        if engine not in supported:
+            continue
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")  # quantized tensors are deprecated in torch 2.x
+                previous = torch.backends.quantized.engine
+                torch.backends.quantized.engine = engine
+                lin = nnq.Linear(n, n)
+                lin.set_weight_bias(torch.quantize_per_tensor(b.float(), 0.1, 0, torch.qint8), None)
+                x = torch.quantize_per_tensor(a.float(), 0.1, 128, torch.quint8)
+                lin(x)
+                torch.backends.quantized.engine = previous
+        except (RuntimeError, AttributeError, NotImplementedError):
+            continue
 
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")  # quantized tensors are deprecated in torch 2.x
-            lin = nnq.Linear(n, n)
-            lin.set_weight_bias(torch.quantize_per_tensor(b.float(), 0.1, 0, torch.qint8), None)
-            x = torch.quantize_per_tensor(a.float(), 0.1, 128, torch.quint8)
-            lin(x)
-        engine = torch.backends.quantized.engine
-        return (lambda: lin(x)), f"torch.ao.nn.quantized.Linear ({engine})"
-    except (RuntimeError, AttributeError, NotImplementedError) as e:
-        errors.append(f"quantized Linear: {e}")
-    raise RuntimeError("; ".join(errors))
+        def run(lin=lin, x=x, engine=engine):
+            import torch
+
+            previous = torch.backends.quantized.engine
+            torch.backends.quantized.engine = engine
+            try:
+                return lin(x)
+            finally:
+                torch.backends.quantized.engine = previous
+
+        out.append((run, f"torch.ao.nn.quantized.Linear ({engine})"))
+    return out
+
+
+def _int8_matmul(n: int) -> tuple[Callable[[], Any], str]:
+    """The fastest int8 product here (see :func:`_int8_candidates`), raced at ``PROBE_N``.
+
+    The race matters: on some CPU builds ``torch._int_mm`` is a reference loop (under 1 GOP/s
+    where oneDNN's quantized Linear reaches ~100), and timing it at full size takes minutes.
+    Raises ``RuntimeError`` where torch has no int8 matmul at all.
+    """
+    probes = _int8_candidates(PROBE_N)
+    if not probes:
+        raise RuntimeError("neither torch._int_mm nor a quantized Linear runs here")
+    best, best_time = None, float("inf")
+    for fn, method in probes:
+        fn()
+        t0 = time.perf_counter()
+        fn()
+        dt = time.perf_counter() - t0
+        if dt < best_time:
+            best, best_time = method, dt
+    for fn, method in _int8_candidates(n):
+        if method == best:
+            return fn, method
+    raise RuntimeError(f"int8 candidate {best} ran at n={PROBE_N} but not at n={n}")
 
 
 def measure_gemm_peak(n: int = 2048, repeats: int = 10) -> dict[str, Any]:
