@@ -297,7 +297,12 @@ def test_measure_engine_quick_returns_the_bench_keys(tmp_path):
     from egofusion.export.bench import measure_engine
 
     out = measure_engine(quick=True, work=tmp_path)
-    for key in ("latency_ms_full_engine", "engine_over_torch_fp32", "fps_full_engine"):
+    for key in (
+        "latency_ms_full_engine",
+        "latency_ms_full_engine_pair",
+        "engine_over_torch_fp32",
+        "fps_full_engine",
+    ):
         assert out[key] > 0 and f"{key}_min" in out and f"{key}_max" in out
     chosen = f"{out['engine']}_{out['engine_precision']}"
     assert out["engine_choice"][chosen]["eligible"]

@@ -30,7 +30,9 @@ class BenchSettings:
     paper_scale: float = 1.0
     cpu_size: tuple[int, int] = (155, 47)
     cpu_scale: float = 0.125
-    prep_frames: int = 8
+    # Long enough that per-build fixed costs (open, keys, fsync, manifest) do not dominate the
+    # prep figure (issue 15: an 8-frame build was mostly fixed cost).
+    prep_frames: int = 48
     scan_azimuth: int = HDL64_AZIMUTH_STEPS  # x 64 beams = 121,600 rays, a KITTI HDL-64E scan
     cpu_scan_azimuth: int = 720  # as the default synthetic preset
     train_batches: int = 30
