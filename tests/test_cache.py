@@ -198,6 +198,29 @@ def test_parallel_build_matches_serial(root, tmp_path):
         np.testing.assert_array_equal(serial[s].depth, parallel[s].depth)
 
 
+@pytest.mark.parametrize("flow_method", ["dis", "farneback"])
+def test_flow_workers_do_not_change_the_cache(tmp_path, monkeypatch, flow_method):
+    """Several OpenCV flow threads (one OpenCV thread each) write exactly the single-worker
+    cache, in order, and leave OpenCV's thread count as they found it."""
+    import cv2
+
+    root = tmp_path / "kitti"
+    write_kitti_sequence(
+        root, "00", n_frames=9, size=(320, 96), texture_scales=MULTISCALE_TEXTURE, shift_px=2
+    )
+    config = PrepConfig(flow_method=flow_method)
+    builds = {}
+    threads_before = cv2.getNumThreads()
+    for workers in (1, 2):
+        monkeypatch.setattr(cache_mod, "_OPENCV_FLOW_WORKERS", workers)
+        monkeypatch.setattr(cache_mod.os, "sched_getaffinity", lambda pid: {0, 1})
+        builds[workers] = _quiet_build(root, "00", tmp_path / f"w{workers}", config)
+        assert cv2.getNumThreads() == threads_before
+    np.testing.assert_array_equal(builds[1].flow, builds[2].flow)
+    np.testing.assert_array_equal(builds[1].depth, builds[2].depth)
+    assert builds[1].manifest["stats"] == builds[2].manifest["stats"]
+
+
 # --------------------------------------------------------------------------- keys
 
 

@@ -59,6 +59,7 @@ import json
 import logging
 import os
 import re
+import threading
 import time
 import warnings
 from collections.abc import Callable, Iterable, Iterator, Sequence
@@ -100,6 +101,11 @@ CACHE_FORMAT_VERSION = 2
 STAT_COLUMNS = ("count", "sum", "sumsq", "min", "max")
 MANIFEST = "manifest.json"
 _LOOKAHEAD = 3  # frames decoded ahead of the writer (memory: a few frames, flat in N)
+# OpenCV flow (DIS, Farneback) runs this many pairs at once, each on one OpenCV thread with its
+# own flow object, instead of one pair on every OpenCV thread: the reader threads then share the
+# cores with single-threaded flows rather than oversubscribing a spinning OpenCV pool
+# (benchmarks/bench_prep_pipeline.py). RAFT keeps one worker (torch threads itself).
+_OPENCV_FLOW_WORKERS = 2
 
 PathLike = str | os.PathLike
 MissingPolicy = Literal["skip", "error"]
@@ -495,13 +501,54 @@ def _make_flow(config: PrepConfig) -> Callable[[np.ndarray, np.ndarray], np.ndar
     )
 
 
+def _flow_workers(config: PrepConfig) -> int:
+    """Flow threads of one build: OpenCV methods one per core (up to
+    ``_OPENCV_FLOW_WORKERS``), RAFT one."""
+    if config.flow_method not in ("dis", "farneback"):
+        return 1
+    return max(1, min(_OPENCV_FLOW_WORKERS, len(os.sched_getaffinity(0))))
+
+
+class _PerThreadFlow:
+    """A flow callable that keeps one flow object per thread (OpenCV's DIS object is not
+    safe to share between threads that run at once)."""
+
+    def __init__(self, config: PrepConfig) -> None:
+        self.config = config
+        self._local = threading.local()
+
+    def __call__(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        fn = getattr(self._local, "fn", None)
+        if fn is None:
+            fn = self._local.fn = _make_flow(self.config)
+        return fn(a, b)
+
+
+@contextlib.contextmanager
+def _opencv_threads(n: int | None) -> Iterator[None]:
+    """``cv2.setNumThreads(n)`` for the block (process-wide), restored after; None: unchanged."""
+    if n is None:
+        yield
+        return
+    import cv2
+
+    before = cv2.getNumThreads()
+    cv2.setNumThreads(n)
+    try:
+        yield
+    finally:
+        cv2.setNumThreads(before)
+
+
 def _frame_stats(x: np.ndarray) -> np.ndarray:
     """``(5,)`` (count, sum, sumsq, min, max) of ``x`` in float64; min/max are +-inf when empty."""
-    x = x.astype(np.float64).ravel()
+    x = x.astype(np.float64).ravel()  # float16 reductions are ~5x slower than cast + float64
     n = x.size
     if n == 0:
         return np.array([0.0, 0.0, 0.0, np.inf, -np.inf])
-    return np.array([n, x.sum(), np.dot(x, x), x.min(), x.max()])
+    # einsum, not np.dot: a BLAS dot wakes OpenBLAS's thread pool, whose spinning threads then
+    # take CPU from the flow threads for the rest of the build (and is slower at this size).
+    return np.array([n, x.sum(), np.einsum("i,i->", x, x), x.min(), x.max()])
 
 
 def _fsync(path: Path) -> None:
@@ -708,7 +755,10 @@ def _build_locked(
 
     flow_stats = np.zeros((n - 1, 2, 5)) if config.flow else None
     depth_stats = np.zeros((n, 5)) if config.depth else None
-    flow_fn = _make_flow(config) if config.flow else None
+    flow_workers = _flow_workers(config) if config.flow else 1
+    flow_fn = None
+    if config.flow:
+        flow_fn = _PerThreadFlow(config) if flow_workers > 1 else _make_flow(config)
     gray = config.flow_method in ("dis", "farneback")
     # Project straight into the crop of the resampled image: P2 scaled with the resize, then
     # the principal point shifted by the crop corner (exactly project-then-crop), which drops
@@ -721,13 +771,18 @@ def _build_locked(
         rgb_out = open_stream("rgb", (n, 3, h, w), np.uint8)
         flow_out = open_stream("flow", (n - 1, 2, h, w), np.float16) if config.flow else None
         depth_out = open_stream("depth", (n, 1, h, w), np.float16) if config.depth else None
-        # Decoding/resampling and depth run ahead in two threads, flow of the previous pair
-        # in a third (one thread keeps the flow object single-user); this thread writes in
-        # order. At most _LOOKAHEAD frames and 2 flows are in flight: memory flat in N.
+        # Decoding/resampling and depth run ahead in two threads, flows of the previous pairs
+        # in flow_workers more (each with its own flow object; with several, every OpenCV
+        # flow runs on one OpenCV thread); this thread writes in order. At most _LOOKAHEAD
+        # frames and 2 flows per worker are in flight: memory flat in N.
+        max_flows = 2 * flow_workers
         with (
+            _opencv_threads(1 if flow_workers > 1 else None),
             frame_progress(progress) as bar,
             ThreadPoolExecutor(max_workers=2, thread_name_prefix="prep-read") as read_pool,
-            ThreadPoolExecutor(max_workers=1, thread_name_prefix="prep-flow") as flow_pool,
+            ThreadPoolExecutor(
+                max_workers=flow_workers, thread_name_prefix="prep-flow"
+            ) as flow_pool,
         ):
             task = bar.add_task(f"prep {seq.seq_id} ({Path(seq.root).name})", total=n)
             images: dict[int, Future] = {}
@@ -764,7 +819,7 @@ def _build_locked(
                     di, st = depths.pop(i).result()
                     depth_out.append(di[None])
                     depth_stats[i] = st
-                while flows and (flows[0][1].done() or len(flows) > 2):
+                while flows and (flows[0][1].done() or len(flows) > max_flows):
                     store_flow()
                 prev = flow_in
                 bar.advance(task)
