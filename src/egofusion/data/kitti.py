@@ -332,15 +332,47 @@ def read_png_size(path: PathLike) -> tuple[int, int]:
     return int(width), int(height)
 
 
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+
+
+def _spng():
+    """``pyspng`` (libspng) where installed: PNG decoding ~1.7x faster than OpenCV's libpng,
+    bit-identical RGB8 (benchmarks/bench_prep_stages.py); None otherwise."""
+    try:
+        import pyspng
+    except ImportError:
+        return None
+    return pyspng
+
+
 def read_image(path: PathLike) -> np.ndarray:
-    """Read an image as ``(H, W, 3)`` uint8 RGB (grayscale files are expanded to 3 channels)."""
+    """Read an image as ``(H, W, 3)`` uint8 RGB (grayscale files are expanded to 3 channels).
+
+    PNGs are decoded by libspng (``pyspng``) where it is installed, other files and PNGs
+    without it by OpenCV; both give the same pixels for 8-bit PNGs.
+    """
     path = Path(path)
     if not path.is_file():
         raise KittiFormatError(f"{path}: file not found; expected an image (PNG)")
-    bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    data = path.read_bytes()
+    spng = _SPNG if data[:8] == PNG_SIGNATURE else None
+    if spng is not None:
+        try:
+            img = spng.load(data, format="RGB")
+        except (RuntimeError, ValueError) as err:
+            raise KittiFormatError(
+                f"{path}: unreadable or corrupt image ({err}); expected a valid PNG"
+            ) from err
+        if img.dtype == np.uint8 and img.ndim == 3 and img.shape[2] == 3:
+            return img
+        # 16-bit PNGs: OpenCV's 8-bit reduction, as without pyspng.
+    bgr = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR)
     if bgr is None:
         raise KittiFormatError(f"{path}: unreadable or corrupt image; expected a valid PNG")
     return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+
+
+_SPNG = _spng()
 
 
 # --------------------------------------------------------------------------- writers
