@@ -551,6 +551,22 @@ def _frame_stats(x: np.ndarray) -> np.ndarray:
     return np.array([n, x.sum(), np.einsum("i,i->", x, x), x.min(), x.max()])
 
 
+def _half(x: np.ndarray) -> np.ndarray:
+    """``x`` (float32, any strides) as a C-contiguous float16 array, rounded to nearest even.
+
+    torch's vectorised cast: numpy's float32 -> float16 loop has no SIMD path here and took
+    ~7 of the flow task's ~20 ms of non-flow CPU per 1216x352 pair, and ~3 ms of the depth
+    task (benchmarks/bench_prep_stages.py).
+    """
+    import torch
+
+    # copy_ into a fresh contiguous tensor: `.to(float16)` on a transposed crop is ~6x slower
+    # with two intra-op threads (it splits the strided view badly).
+    out = torch.empty(x.shape, dtype=torch.float16)
+    out.copy_(torch.from_numpy(x))
+    return out.numpy()
+
+
 def _fsync(path: Path) -> None:
     fd = os.open(path, os.O_RDONLY)
     try:
@@ -714,14 +730,16 @@ def _depth_task(seq: Any, i: int, P2_crop, T_cam0_velo, size, config: PrepConfig
     scan = seq.scan(i)
     if config.degradation is not None:
         scan = config.degradation.apply_scan(scan, i)
-    di = project_lidar(scan, P2_crop, T_cam0_velo, size, config.min_depth).astype(np.float16)
-    return di, _frame_stats(di[di > 0])
+    di = _half(project_lidar(scan, P2_crop, T_cam0_velo, size, config.min_depth))
+    # Returns are the nonzero pixels; depth is never negative or NaN, so testing the bits
+    # equals di > 0 (a float16 comparison has no SIMD loop in numpy: ~40x slower).
+    return di, _frame_stats(di[di.view(np.uint16) != 0])
 
 
 def _flow_task(flow_fn, a: np.ndarray, b: np.ndarray, window: tuple[slice, slice]):
     """Pair flow on the full (resampled) frame, for context, then cropped: ``(2, h, w)``."""
-    f = flow_fn(a, b)  # (H', W', 2) float32 pixels
-    fi = np.ascontiguousarray(np.asarray(f[window], dtype=np.float16).transpose(2, 0, 1))
+    f = np.asarray(flow_fn(a, b), dtype=np.float32)  # (H', W', 2) pixels
+    fi = _half(f[window].transpose(2, 0, 1))
     return fi, np.stack([_frame_stats(fi[0]), _frame_stats(fi[1])])
 
 

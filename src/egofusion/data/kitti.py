@@ -301,17 +301,17 @@ def read_velodyne(path: PathLike) -> np.ndarray:
         )
         return np.empty((0, 4), dtype=np.float32)
     points = np.fromfile(path, dtype="<f4").reshape(-1, 4)
+    if np.isfinite(points).all():  # one flat pass (~0.2 ms); the per-row test takes ~3 ms
+        return points
     finite = np.isfinite(points).all(axis=1)
-    if not finite.all():
-        n_bad = int((~finite).sum())
-        warnings.warn(
-            f"{path}: dropped {n_bad} of {len(points)} points with NaN or infinite values "
-            f"(frame {path.stem})",
-            KittiDataWarning,
-            stacklevel=2,
-        )
-        points = points[finite]
-    return points
+    n_bad = int((~finite).sum())
+    warnings.warn(
+        f"{path}: dropped {n_bad} of {len(points)} points with NaN or infinite values "
+        f"(frame {path.stem})",
+        KittiDataWarning,
+        stacklevel=2,
+    )
+    return points[finite]
 
 
 def read_png_size(path: PathLike) -> tuple[int, int]:
