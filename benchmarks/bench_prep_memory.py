@@ -3,7 +3,7 @@
     python benchmarks/bench_prep_memory.py [--frames 100 400] [--before REV] [--kiss-icp]
 
 For each length N, writes a real-sized KITTI-like sequence (1241x376, 121,600-point HDL-64E
-scans) with the shared fixture writer and runs, each in a fresh subprocess so that
+scans: the suite's `write_bench_sequence`) and runs, each in a fresh subprocess so that
 ``ru_maxrss`` is its own: ``build_sequence_cache`` of this tree; optionally the same of
 ``cache.py`` at git revision ``--before`` (which wrote through memory maps); optionally
 ``kiss_icp_trajectory_cached``. Prints one JSON object: peak RSS (MiB) and s/frame per run.
@@ -19,7 +19,8 @@ import sys
 import tempfile
 from pathlib import Path
 
-from egofusion.testing.kitti_fixture import KITTI_SIZE, MULTISCALE_TEXTURE, write_kitti_sequence
+from egofusion.bench.data import write_bench_sequence
+from egofusion.testing.kitti_fixture import KITTI_SIZE
 
 BEFORE_REV = "2880bdd"
 
@@ -76,15 +77,7 @@ def main(argv: list[str] | None = None) -> dict:
     out: dict = {"image_wh": list(KITTI_SIZE)}
     for n in args.frames:
         root = work / f"kitti{n}"
-        write_kitti_sequence(
-            root,
-            "00",
-            n_frames=n,
-            size=KITTI_SIZE,
-            realistic_scan=True,
-            shift_px=3,
-            texture_scales=MULTISCALE_TEXTURE,
-        )
+        write_bench_sequence(root, n_frames=n)
         row = out[str(n)] = {}
         if not args.no_prep:
             row["after"] = _run(_PREP, str(root), str(work / f"cache{n}"), "-", repo)

@@ -3,7 +3,7 @@
     python benchmarks/bench_prep_pipeline.py [--frames 64] [--repeats 3] [--before REV]
 
 Writes a real-sized KITTI-like sequence (1241x376 multi-scale texture, 121,600-point HDL-64E
-scans) with the shared fixture writer, then alternates, in one process on the same frames:
+scans: the suite's `write_bench_sequence`), then alternates, in one process on the same frames:
 
 - ``flow``: DIS medium alone over the N-1 pairs of already-decoded RGB frames (what the bench
   calls flow-only);
@@ -29,10 +29,10 @@ import tempfile
 import time
 from pathlib import Path
 
+from egofusion.bench.data import write_bench_sequence
 from egofusion.data.cache import PrepConfig, build_sequence_cache
 from egofusion.data.flow import FlowEstimator
 from egofusion.data.kitti import open_sequence
-from egofusion.testing.kitti_fixture import KITTI_SIZE, MULTISCALE_TEXTURE, write_kitti_sequence
 
 BEFORE_REV = "2880bdd"  # main before the streamed, threaded pipeline
 
@@ -74,15 +74,7 @@ def main(argv: list[str] | None = None) -> dict:
 
     work = Path(tempfile.mkdtemp(prefix="bench_prep_"))
     root = work / "kitti"
-    write_kitti_sequence(
-        root,
-        "00",
-        n_frames=args.frames,
-        size=KITTI_SIZE,
-        realistic_scan=True,
-        shift_px=3,
-        texture_scales=MULTISCALE_TEXTURE,
-    )
+    write_bench_sequence(root, n_frames=args.frames)
     seq = open_sequence(root, "00")
     n = len(seq)
     images = [seq.image(i) for i in range(n)]

@@ -3,7 +3,7 @@
     python benchmarks/bench_prep_stages.py [--frames 48] [--repeats 3]
 
 On a real-sized KITTI-like sequence (1241x376 multi-scale texture, 121,600-point HDL-64E
-scans, the shared fixture writer):
+scans: the suite's `write_bench_sequence`):
 
 1. Each stage of ``egofusion.data.cache``'s per-frame work alone, one OpenCV thread: PNG
    decode, the image task (decode, resample, crop, grey), the scan read, the depth task
@@ -27,11 +27,11 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from egofusion.bench.data import write_bench_sequence
 from egofusion.data import cache
 from egofusion.data.cache import PrepConfig, build_sequence_cache
 from egofusion.data.flow import FlowEstimator
 from egofusion.data.kitti import open_sequence
-from egofusion.testing.kitti_fixture import KITTI_SIZE, MULTISCALE_TEXTURE, write_kitti_sequence
 
 
 def _timed(fn, k: int) -> tuple[float, float]:
@@ -110,15 +110,7 @@ def main(argv: list[str] | None = None) -> None:
     args = ap.parse_args(argv)
     work = Path(tempfile.mkdtemp(prefix="bench_prep_stages_"))
     root = work / "kitti"
-    write_kitti_sequence(
-        root,
-        "00",
-        n_frames=args.frames,
-        size=KITTI_SIZE,
-        realistic_scan=True,
-        shift_px=3,
-        texture_scales=MULTISCALE_TEXTURE,
-    )
+    write_bench_sequence(root, n_frames=args.frames)
     print(f"{'stage (1 OpenCV thread)':45s} {'CPU ms':>8s} {'wall ms':>8s}")
     for name, (cpu, wall) in stages(root, min(12, args.frames - 2)).items():
         print(f"{name:45s} {cpu:8.1f} {wall:8.1f}")

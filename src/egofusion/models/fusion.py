@@ -44,6 +44,7 @@ __all__ = [
 ]
 
 from egofusion.constants import MODALITIES  # noqa: E402
+
 # "rgb_next" is frame t+1's image: an RGB-only model sees frames t and t+1 stacked (6
 # channels), so that it has a motion signal at all (the data module serves it as pair_rgb).
 RGB_NEXT = "rgb_next"
