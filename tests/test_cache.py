@@ -95,6 +95,30 @@ def test_float16_flow_close_to_float32(root, tmp_path):
     assert np.abs(f32).max() > 0.1  # the factory's texture moves, flow is not trivially 0
 
 
+@pytest.mark.parametrize("threads", [1, 2])
+def test_half_equals_numpys_cast_on_strided_crops(threads):
+    """cache._half (torch's cast) rounds exactly as numpy's astype(float16), on a transposed
+    crop as the flow task passes it, with NaN, infinities, overflow and subnormals."""
+    import torch
+
+    rng = np.random.default_rng(0)
+    flow = (rng.standard_normal((60, 90, 2)) * 40).astype(np.float32)
+    flow.flat[:8] = [np.nan, np.inf, -np.inf, 7e4, -7e4, 1e-7, 3e-8, -6.1e-5]
+    crop = flow[5:55, 3:87].transpose(2, 0, 1)
+    before = torch.get_num_threads()
+    torch.set_num_threads(threads)
+    try:
+        out = cache_mod._half(crop)
+    finally:
+        torch.set_num_threads(before)
+    want = np.ascontiguousarray(crop.astype(np.float16))
+    assert out.dtype == np.float16 and out.flags.c_contiguous and out.shape == want.shape
+    assert np.array_equal(out.view(np.uint16), want.view(np.uint16))  # bit for bit
+    depth = np.where(rng.random((40, 50)) < 0.1, rng.uniform(0.1, 80, (40, 50)), 0.0)
+    d16 = cache_mod._half(depth.astype(np.float32))
+    assert np.array_equal(d16[d16.view(np.uint16) != 0], d16[d16 > 0])
+
+
 def test_key_changes_with_preset_and_reuse(root, tmp_path):
     seq = open_sequence(root, "00")
     a = _quiet_build(root, "00", tmp_path, PrepConfig(flow_preset="medium"))
