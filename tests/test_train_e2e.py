@@ -134,6 +134,7 @@ def test_main_returns_inf_for_a_non_finite_loss(tiny_cache_dir, tmp_path, tiny_o
     assert train(cfg) == float("inf")
 
 
+@pytest.mark.slow  # among the longest of the default tier (--durations)
 def test_fast_dev_run_completes_and_evaluates_what_was_predicted(
     tiny_cache_dir, tmp_path, tiny_overrides, run_train
 ):
@@ -150,6 +151,7 @@ def test_fast_dev_run_completes_and_evaluates_what_was_predicted(
     assert "truncated test batches" in proc.stderr + (run_dir / "train.log").read_text()
 
 
+@pytest.mark.slow  # among the longest of the default tier (--durations)
 def test_max_frames_per_sequence_caps_the_baselines_too(
     tiny_cache_dir, tmp_path, tiny_overrides, run_train
 ):
