@@ -555,7 +555,7 @@ def _half(x: np.ndarray) -> np.ndarray:
     """``x`` (float32, any strides) as a C-contiguous float16 array, rounded to nearest even.
 
     torch's vectorised cast: numpy's float32 -> float16 loop has no SIMD path here and took
-    ~7 of the flow task's ~20 ms of non-flow CPU per 1216x352 pair, and ~3 ms of the depth
+    ~7 of the flow task's ~20 ms of non-flow CPU on a 2x352x1216 crop, and ~2 ms of the depth
     task (benchmarks/bench_prep_stages.py).
     """
     import torch
