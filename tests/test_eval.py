@@ -12,7 +12,7 @@ pytestmark = pytest.mark.e2e
 REPO = Path(__file__).resolve().parents[1]
 
 
-@pytest.mark.slow  # one of the four longest of the default tier (--durations)
+@pytest.mark.slow  # among the longest of the default tier (--durations)
 def test_eval_checkpoint_with_degradations(tiny_cache_dir, tmp_path, tiny_overrides, run_train):
     train_dir = tmp_path / "train"
     run_train(
@@ -117,7 +117,7 @@ def test_eval_predicts_sequences_without_poses_at_the_training_resolution(
     assert np.linalg.norm(steps, axis=1).max() < 5.0
 
 
-@pytest.mark.slow  # one of the four longest of the default tier (--durations)
+@pytest.mark.slow  # among the longest of the default tier (--durations)
 def test_same_checkpoint_gives_identical_metrics_under_another_seed_and_preset(
     tiny_run, real_sized_root, tmp_path, run_train
 ):

@@ -15,7 +15,7 @@ pytestmark = pytest.mark.e2e
 REPO = Path(__file__).resolve().parents[1]
 
 
-@pytest.mark.slow  # one of the four longest of the default tier (--durations)
+@pytest.mark.slow  # among the longest of the default tier (--durations)
 def test_non_editable_install_finds_configs_and_studies(tmp_path):
     env_dir = tmp_path / "venv"
     # System site-packages provide the dependencies (torch etc.); egofusion itself is installed

@@ -94,7 +94,7 @@ def test_resume_continues_epochs_optimizer_and_scheduler(
     )
 
 
-@pytest.mark.slow  # one of the four longest of the default tier (--durations)
+@pytest.mark.slow  # among the longest of the default tier (--durations)
 def test_same_seed_deterministic_mode_gives_identical_metrics(
     tiny_cache_dir, tmp_path, tiny_overrides, run_train
 ):
