@@ -301,6 +301,8 @@ class FusionStage(nn.Module):
 
     window: int = 1
     pair_rgb: bool = False
+    #: Width F of :meth:`features` (stages with one fused feature vector and one ``head``).
+    in_features: int
 
     def __init__(self, branch_modalities: Mapping[str, tuple[str, ...]]) -> None:
         super().__init__()
@@ -311,6 +313,16 @@ class FusionStage(nn.Module):
         self.branches = {name: _channels(g) for name, g in self.branch_modalities.items()}
         nexts = {get_modality(m).next_name for m in self.modalities} - {None}
         self.pair_rgb = any(n in g for g in self.branch_modalities.values() for n in nexts)
+
+    def features(self, batch: Mapping[str, Tensor]) -> Tensor:
+        """The fused features ``(B, in_features)`` that ``head`` maps to the pose, for stages
+        whose ``forward`` is ``head(features(batch))`` (early and intermediate fusion). A
+        temporal model (models/temporal.py) runs these per pair and its own layers over a
+        window before the head. Stages without one fused vector (late fusion) raise."""
+        raise NotImplementedError(
+            f"{type(self).__name__} has no single fused feature vector (each branch has its own "
+            "estimator); use fusion=intermediate or fusion=early"
+        )
 
 
 class IntermediateFusion(FusionStage):
@@ -340,14 +352,17 @@ class IntermediateFusion(FusionStage):
         self.in_features = sum(enc.out_features for enc in self.encoders.values())
         self.head = head(in_features=self.in_features)
 
-    def forward(self, batch: Mapping[str, Tensor]) -> PoseOutput:
+    def features(self, batch: Mapping[str, Tensor]) -> Tensor:
         owner = type(self).__name__
         features = [
             enc(gather_modalities(batch, self.branch_modalities[name], owner))  # (B, F_k)
             for name, enc in self.encoders.items()
         ]
-        fused = torch.cat(features, dim=1)  # (B, F)
-        return PoseOutput(pose=_check_pose(owner, self.head(fused), fused.shape[0]))
+        return torch.cat(features, dim=1)  # (B, F)
+
+    def forward(self, batch: Mapping[str, Tensor]) -> PoseOutput:
+        fused = self.features(batch)
+        return PoseOutput(pose=_check_pose(type(self).__name__, self.head(fused), fused.shape[0]))
 
 
 class EarlyFusion(FusionStage):
@@ -374,10 +389,13 @@ class EarlyFusion(FusionStage):
         self.in_features = self.encoder.out_features
         self.head = head(in_features=self.in_features)
 
+    def features(self, batch: Mapping[str, Tensor]) -> Tensor:
+        x = gather_modalities(batch, self.inputs, type(self).__name__)  # (B, C, H, W)
+        return self.encoder(x)  # (B, F)
+
     def forward(self, batch: Mapping[str, Tensor]) -> PoseOutput:
-        owner = type(self).__name__
-        x = gather_modalities(batch, self.inputs, owner)  # (B, C, H, W)
-        return PoseOutput(pose=_check_pose(owner, self.head(self.encoder(x)), x.shape[0]))
+        fused = self.features(batch)
+        return PoseOutput(pose=_check_pose(type(self).__name__, self.head(fused), fused.shape[0]))
 
 
 class LateFusion(FusionStage):
