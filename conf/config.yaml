@@ -49,6 +49,8 @@ compile: false
 # contrast, brightness_contrast, noise, blur, depth_noise; strengths in degrade_strength.
 degrade: []
 degrade_strength: {}
+# Each degradation at these multiples of its strength: [1, 2] = the dissertation's and twice it.
+degrade_scales: [1]
 degrade_seed: 0
 
 evaluation:

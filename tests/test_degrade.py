@@ -116,6 +116,17 @@ def test_parse_degradations_defaults_overrides_and_errors():
         parse_degradations(["blur"], {"fog": 1.0})
 
 
+def test_parse_degradations_at_multiples_of_their_strength():
+    """degrade_scales=[1,2]: the dissertation's strengths, then twice them (one pass, one table)."""
+    ds = parse_degradations(["brightness_contrast", "blur"], {"blur": 1.0}, scales=[1, 2])
+    assert [(d.kind, d.strength) for d in ds] == [
+        ("brightness_contrast", 0.3), ("blur", 1.0), ("brightness_contrast", 0.6), ("blur", 2.0)
+    ]  # fmt: skip
+    assert len({d.key for d in ds}) == 4  # each its own cache and table row
+    with pytest.raises(ValueError, match="factors > 0"):
+        parse_degradations(["blur"], scales=[0])
+
+
 def test_invalid_degradations():
     with pytest.raises(ValueError, match="valid"):
         Degradation("fog", 1.0)  # type: ignore[arg-type]

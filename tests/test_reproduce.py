@@ -21,6 +21,13 @@ def test_shared_arms_are_one_set_of_runs():
     evals = reproduce.evaluations(["robustness"])
     assert evals["robustness__seed=2"][0] == "seed=2"
     assert any(o.startswith("degrade=") for o in evals["robustness__seed=2"][1])
+    # An evaluation pass carries its run's overrides, so the report groups it by arm and seed.
+    aug = reproduce.evaluations(["augmentation"])["augmentation__augment=strong,seed=3"]
+    assert aug[0] == "augment=strong,seed=3"
+    assert aug[1][:2] == ["augment=strong", "seed=3"] and "degrade_scales=[1,2]" in aug[1]
+    # The default arm is one set of runs in every study that has it.
+    both = reproduce.plan(["augmentation", "imu", "temporal", "optimizer"])
+    assert len(both) == 3 + 3 * (2 + 2 + 2 + 1)
 
 
 def test_list_and_dry_run_name_every_folder(capsys, tmp_path):

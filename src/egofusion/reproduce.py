@@ -42,7 +42,12 @@ DEFAULTS: dict[str, str] = {
     "data.batch_size": "12",
     "fusion": "intermediate",
     "trainer.precision": "32-true",
+    "augment": "dissertation",
+    "temporal": "none",
+    "data.modalities": "[rgb,flow,depth]",
 }
+#: The four degradations of the dissertation's Table 4.3.
+TABLE_4_3 = "degrade=[brightness_contrast,noise,blur,depth_noise]"
 
 
 @dataclass(frozen=True)
@@ -78,9 +83,25 @@ STUDIES: dict[str, Study] = {
     ),
     "robustness": Study(
         ({},),
-        evaluate=("degrade=[brightness_contrast,noise,blur,depth_noise]",),
+        evaluate=(TABLE_4_3,),
         note="the default model (its runs shared) under the four degradations of Table 4.3",
     ),
+    "augmentation": Study(
+        _arms("augment", ("none", "dissertation", "strong")),
+        group_by="augment",
+        evaluate=(TABLE_4_3, "degrade_scales=[1,2]"),
+        note="training augmentation, each arm under Table 4.3's degradations at 1x and 2x",
+    ),
+    "deepvo_augmentation": Study(
+        ({"fusion": "deepvo"}, {"fusion": "deepvo", "augment": "strong"}),
+        group_by="augment",
+        note="DeepVO with the dissertation's and strong augmentation (its transfer to 09/10)",
+    ),
+    "imu": Study(
+        _arms("data.modalities", ("[rgb,flow,depth]", "[rgb,flow,depth,imu]", "[imu]")),
+        group_by="data.modalities",
+    ),
+    "temporal": Study(_arms("temporal", ("none", "gru", "transformer")), group_by="temporal"),
 }
 
 
@@ -105,12 +126,14 @@ def plan(names: Sequence[str], seeds: Sequence[int] | None = None) -> dict[str, 
 
 
 def evaluations(names: Sequence[str], seeds: Sequence[int] | None = None) -> dict[str, tuple]:
-    """eval name (``<study>__<run>``) -> (the trained run it reads, its overrides)."""
+    """eval name (``<study>__<run>``) -> (the trained run it reads, its overrides): the run's
+    own overrides (so the pass records its arm and seed for the report's grouping), then the
+    study's evaluation overrides."""
     out: dict[str, tuple[str, list[str]]] = {}
     for study in names:
         if STUDIES[study].evaluate:
-            for run in plan([study], seeds):
-                out[f"{study}__{run}"] = (run, list(STUDIES[study].evaluate))
+            for run, overrides in plan([study], seeds).items():
+                out[f"{study}__{run}"] = (run, [*overrides, *STUDIES[study].evaluate])
     return out
 
 

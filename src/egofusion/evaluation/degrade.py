@@ -40,8 +40,11 @@ def parse_degradations(
     names: Sequence[str],
     strengths: dict[str, float] | None = None,
     seed: int = 0,
+    scales: Sequence[float] = (1.0,),
 ) -> list[Degradation]:
-    """Degradations for ``names`` (in order), at ``strengths[name]`` or :data:`DEFAULT_STRENGTHS`.
+    """Degradations for ``names`` (in order), at ``strengths[name]`` or :data:`DEFAULT_STRENGTHS`,
+    each at every factor of ``scales`` (``(1, 2)``: the dissertation's strengths and twice them;
+    a brightness/contrast factor ``1 + s`` scales to ``1 + 2 s``).
 
     Unknown names, or unknown keys in ``strengths``, raise ``ValueError`` listing the valid ones.
     """
@@ -53,7 +56,11 @@ def parse_degradations(
         raise ValueError(
             f"unknown degradation(s) {', '.join(map(repr, bad))}; valid: {', '.join(KINDS)}"
         )
+    scales = [float(k) for k in ([scales] if isinstance(scales, int | float) else scales)]
+    if not scales or any(not k > 0 for k in scales):
+        raise ValueError(f"degrade_scales={scales}: expected one or more factors > 0")
     return [
-        Degradation(kind=n, strength=float(strengths.get(n, DEFAULT_STRENGTHS[n])), seed=seed)
+        Degradation(kind=n, strength=k * float(strengths.get(n, DEFAULT_STRENGTHS[n])), seed=seed)
+        for k in scales
         for n in names
     ]

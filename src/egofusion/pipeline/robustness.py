@@ -35,6 +35,7 @@ def robustness(
         list(cfg.degrade),
         dict(cfg.get("degrade_strength") or {}),
         seed=int(cfg.get("degrade_seed", 0)),
+        scales=list(cfg.get("degrade_scales") or [1.0]),
     )
     started = time.time()
     results = rb.run(
