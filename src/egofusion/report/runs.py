@@ -6,9 +6,14 @@ run without ``metrics.json`` is still running or was killed: it is incomplete, l
 metric tables, and its loss curves are still drawn.
 
 Per run this reads Hydra's YAML, ``metrics.json`` (docs/CONTRACTS.md), ``summary.json``
-(``{"optimized_metric", "value", "best_epoch", "val": {"rpe_trans", "rpe_rot", "score"}}``),
-the TensorBoard events and ``robustness.csv``. Values missing on disk become empty or NaN,
-never an exception: a half-finished multirun must still give a report.
+(``{"optimized_metric", "value", "best_epoch", "tested_epoch", "tested_checkpoint",
+"val": {"rpe_trans", "rpe_rot", "score"}, "provenance"}``, written by
+``egofusion.pipeline.summary.write_summary``; ``val`` holds the figures of the tested epoch,
+which is the best one unless ``evaluation.test_ckpt=last``), ``provenance.json`` (the same
+block, for runs whose summary lacks it; :attr:`Run.provenance`), the TensorBoard events and
+``robustness.csv``. Runs from before ``tested_epoch`` or ``provenance`` existed read as None
+there. Values missing on disk become empty or NaN, never an exception: a half-finished
+multirun must still give a report.
 """
 
 from __future__ import annotations
