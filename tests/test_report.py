@@ -517,3 +517,42 @@ def test_detectable_difference_and_welch_interval_by_hand():
     diff, low, high = report.stats.welch_interval([0.0, 1.0, 2.0], [1.0, 2.0, 3.0])
     half = student_t.ppf(0.975, 4) * math.sqrt(2 / 3)  # equal variances: Welch df = 4
     assert diff == -1.0 and (low, high) == pytest.approx((-1 - half, -1 + half))
+
+
+def test_robustness_verdicts_per_arm_and_the_dissertations_tolerance(tmp_path):
+    """Two augmentation arms x 3 seeds: the arm whose RPE barely moves under brightness is the
+    least affected, Holm over the section's tests, and only it is within Table 4.3's tolerance."""
+    deltas = {"none": (0.09, 0.10, 0.11), "strong": (0.001, 0.002, 0.003)}
+    for arm, values in deltas.items():
+        for seed, d in zip((1, 2, 3), values, strict=True):
+            run = make_run(
+                tmp_path / f"augment={arm},seed={seed}",
+                [f"augment={arm}", f"seed={seed}"],
+                choices={"augment": arm},
+                metrics=_metrics(0.1, 1.0),
+            )
+            rows = [
+                {"degradation": "clean", "sequence": "mean", "Δ RPE (m)": 0.0, "Δ RPE (deg)": 0.0},
+                {"degradation": "brightness_contrast-0.3-s0", "sequence": "09",
+                 "Δ RPE (m)": 5.0, "Δ RPE (deg)": 5.0},  # per-sequence rows: not compared
+                {"degradation": "brightness_contrast-0.3-s0", "sequence": "mean",
+                 "Δ RPE (m)": d, "Δ RPE (deg)": d / 10},
+            ]  # fmt: skip
+            pd.DataFrame(rows).to_csv(run / "robustness.csv", index=False)
+    from egofusion.report.grouping import group_label, group_runs
+    from egofusion.report.robustness import robustness_tests, tolerance_table
+
+    rep = report.write_report(tmp_path, group_by=["augment"])
+    groups = group_runs(rep.runs, ["augment"])
+    tests = robustness_tests(groups, lambda v: group_label(["augment"], v))
+    assert set(tests) == {f"brightness_contrast-0.3-s0 Δ RPE ({u})" for u in ("m", "deg")}
+    (c,) = tests["brightness_contrast-0.3-s0 Δ RPE (m)"]
+    assert (c.best, c.other) == ("augment=strong", "augment=none")
+    assert c.significant and c.p < c.p_adjusted <= 2 * c.p  # Holm over the section's 2 tests
+    within = {(t.group, t.column): t.within for t in tolerance_table(groups, "/".join)}
+    assert within[("strong", "Δ RPE (m)")] == "yes" and within[("none", "Δ RPE (m)")] == "no"
+    text = rep.markdown.read_text()
+    assert "## Robustness verdicts" in text and "## Against the dissertation's tolerance" in text
+    assert (
+        "augment=strong < augment=none on Δ test RPE (m) under brightness_contrast-0.3-s0" in text
+    )

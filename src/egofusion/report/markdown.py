@@ -161,6 +161,63 @@ def _robustness_markdown(table: pd.DataFrame) -> str:
     return md_table(["degradation", "sequence", "n", *cols], rows, n_left=2)
 
 
+def _robustness_verdicts_markdown(groups: Mapping[tuple, Sequence[Run]], keys) -> list[str]:
+    """Which configuration's test RPE moves least under each degradation, and each one against
+    the dissertation's tolerance (report/robustness.py)."""
+    from egofusion.report.robustness import robustness_tests, tolerance_table
+
+    done = {v: [r for r in rs if r.complete] for v, rs in groups.items()}
+
+    def label(values: tuple) -> str:
+        return group_label(keys, values)
+
+    lines: list[str] = []
+    tests = robustness_tests(done, label)
+    if tests:
+        level = f"{100 * CONFIDENCE:g} %"
+        rows = [
+            [c.metric, c.best, c.other, f"{c.n_best}, {c.n_other}", f"{c.mean_best:+.4g}",
+             f"{c.mean_other:+.4g}", f"{c.diff:+.3g} {_interval(c.diff_low, c.diff_high, '+.3g')}",
+             format_p(c.p), format_p(c.p_adjusted), "yes" if c.significant else "no"]
+            for comparisons in tests.values()
+            for c in comparisons
+        ]  # fmt: skip
+        n = sum(math.isfinite(c.p) for cs in tests.values() for c in cs)
+        lines += [
+            "## Robustness verdicts",
+            "",
+            "The change of test RPE (mean over the test sequences) from the clean pass, per "
+            "degradation: Welch's t-test over seeds of the least-affected configuration against "
+            f"each other one, Holm-adjusted over all {n} tests of this section.",
+            "",
+            *[f"- {c.verdict}" for cs in tests.values() for c in cs if c.significant],
+            "",
+            md_table(
+                ["degradation, change", "least affected", "against", "n", "mean", "mean other",
+                 f"difference [{level}]", "p", "p (Holm)", f"p < {ALPHA:g}"],
+                rows, n_left=3,
+            ),
+        ]  # fmt: skip
+    tol = tolerance_table(done, label)
+    if tol:
+        rows = [
+            [t.group, t.degradation, t.column, t.n, f"{t.mean:+.4g}",
+             _interval(t.ci_low, t.ci_high, "+.3g"), f"±{t.tolerance:g}", t.within]
+            for t in tol
+        ]  # fmt: skip
+        lines += [
+            "## Against the dissertation's tolerance",
+            "",
+            "Table 4.3 of the dissertation reports its model within 0.01 m and 0.03 deg of "
+            "clean RPE under every degradation. *yes*: the whole 95 % interval of the mean "
+            "change lies within; *no*: the mean lies outside; else not established.",
+            "",
+            md_table(["configuration", "degradation", "change", "n", "mean", "95 % interval",
+                      "tolerance", "within"], rows, n_left=3),
+        ]  # fmt: skip
+    return lines
+
+
 def _val_score_sources(runs: Sequence[Run]) -> str:
     done = [r for r in runs if r.complete]
     counts: dict[str, int] = {}
@@ -338,6 +395,7 @@ def render_report(
         lines += ["## Robustness (Table 4.3), mean ± std over seeds", ""]
         for values, table in robust:
             lines += [f"### {group_label(keys, values)}", "", _robustness_markdown(table)]
+        lines += _robustness_verdicts_markdown(groups, keys)
     lines += _provenance_markdown(runs, own_provenance)
     if figures:
         lines += ["## Figures", ""]
