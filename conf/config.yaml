@@ -7,6 +7,8 @@ defaults:
   - data: synthetic
   - encoder: resnet18
   - fusion: intermediate
+  # Temporal context over windows of data.window pairs: none (per pair) | gru | transformer.
+  - temporal: none
   - loss: pose
   - callbacks: default
   - optimizer: adamw

@@ -37,7 +37,22 @@ def build_network(cfg: DictConfig):
     # The network counts its inputs' channels from the modality declarations: plugins first
     # (eval.py builds the network before any data module imports them).
     load_plugins(cfg.data.get("modality_plugins") or [])
+    if cfg.fusion.get("temporal") is not None:
+        return build_temporal_network(cfg.fusion)
     return hydra.utils.instantiate(cfg.fusion, _convert_="all")
+
+
+def build_temporal_network(fusion: DictConfig):
+    """``temporal=gru|transformer`` (conf/temporal/): the frame stage of ``fusion`` without its
+    ``temporal`` node, wrapped by that node (a partial of ``models.temporal.TemporalFusion``).
+
+    The node sits inside ``fusion`` so that checkpoints, which carry the fusion node, rebuild
+    the same network in eval.py; the wrapper refuses stages it can't wrap (late, DeepVO).
+    """
+    node = OmegaConf.to_container(fusion, resolve=True)
+    temporal = node.pop("temporal")
+    stage = hydra.utils.instantiate(node, _convert_="all")
+    return hydra.utils.instantiate(temporal, _convert_="all")(stage=stage)
 
 
 def build_module(cfg: DictConfig, network: Any | None = None):

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import logging
 import math
-from collections import defaultdict
+from collections import Counter, defaultdict
 from collections.abc import Callable, Mapping
 from typing import Any
 
@@ -30,7 +30,13 @@ from egofusion.constants import val_score
 from egofusion.models.fusion import PoseOutput
 from egofusion.models.loss import PoseLoss, late_fusion_loss
 
-__all__ = ["EgomotionModule", "NonFiniteLossError", "CHECKPOINT_KEY", "pose_errors"]
+__all__ = [
+    "EgomotionModule",
+    "NonFiniteLossError",
+    "CHECKPOINT_KEY",
+    "pose_errors",
+    "window_pair_counts",
+]
 
 # The egofusion block of every checkpoint (see the module docstring).
 CHECKPOINT_KEY = "egofusion"
@@ -50,6 +56,22 @@ def pose_errors(pred: torch.Tensor, target: torch.Tensor) -> tuple[torch.Tensor,
     trans = torch.linalg.vector_norm(pred[:, :2] - target[:, :2], dim=1)
     dyaw = torch.remainder(pred[:, 2] - target[:, 2] + math.pi, 2 * math.pi) - math.pi
     return trans, torch.rad2deg(dyaw.abs())
+
+
+def window_pair_counts(dataset: Any) -> dict[tuple[str, int], int] | None:
+    """How many items of a window dataset (``SequenceWindowDataset``: ``windows`` of positions
+    into ``frame_dataset.indices``) hold each frame pair ``(sequence, frame)``; None for a
+    dataset of single pairs.
+
+    Validation windows start at every pair (stride 1) and test windows may overlap at a run's
+    end, so a pair sits in up to T windows; weighting each of its errors by ``1 / count``
+    counts every validation pair exactly once in ``val/rpe_*`` and ``val/score``.
+    """
+    windows = getattr(dataset, "windows", None)
+    indices = getattr(getattr(dataset, "frame_dataset", None), "indices", None)
+    if windows is None or indices is None:
+        return None
+    return dict(Counter((str(indices[k][0]), int(indices[k][1])) for w in windows for k in w))
 
 
 class NonFiniteLossError(FloatingPointError):
@@ -108,6 +130,8 @@ class EgomotionModule(pl.LightningModule):
         self.val_loss_mean = MeanMetric()
         self.val_rpe_trans = MeanMetric()
         self.val_rpe_rot = MeanMetric()
+        # Window models: (sequence, frame) -> windows of the validation set holding that pair.
+        self._val_pair_counts: dict[tuple[str, int], int] | None = None
         # One entry per validation epoch: {"epoch", "loss", "rpe_trans", "rpe_rot", "score"}.
         self.val_history: list[dict[str, float]] = []
         # What the data module says a checkpoint must carry to rebuild the inputs.
@@ -204,10 +228,13 @@ class EgomotionModule(pl.LightningModule):
         if stage == "val":
             # val/score is computed on the final pose output only: no loss weight, auxiliary
             # term or fusion stage enters it (egofusion.constants.val_score).
+            # Window models: each pair once (weights 1 / windows holding it). val/loss stays
+            # the mean over windows, as training's loss.
             trans, rot = pose_errors(out.pose, batch["target"])
+            weight = self._val_pair_weights(batch, out.pose)
             self.val_loss_mean.update(loss.detach(), weight=batch_size)
-            self.val_rpe_trans.update(trans)
-            self.val_rpe_rot.update(rot)
+            self.val_rpe_trans.update(trans, weight=weight)
+            self.val_rpe_rot.update(rot, weight=weight)
         on_step = stage == "train"
         self.log(
             f"{stage}/loss",
@@ -289,6 +316,26 @@ class EgomotionModule(pl.LightningModule):
     def on_validation_epoch_start(self) -> None:
         for metric in (self.val_loss_mean, self.val_rpe_trans, self.val_rpe_rot):
             metric.reset()
+        loaders = self.trainer.val_dataloaders
+        loader = loaders[0] if isinstance(loaders, list | tuple) and loaders else loaders
+        self._val_pair_counts = window_pair_counts(getattr(loader, "dataset", None))
+
+    def _val_pair_weights(
+        self, batch: Mapping[str, Any], pose: torch.Tensor
+    ) -> torch.Tensor | float:
+        """``(B*T,)`` weights ``1 / windows holding the pair`` for a window model's
+        validation batch (``"frame"`` is each window's first frame); 1.0 for pair models."""
+        if pose.ndim != 3 or not self._val_pair_counts:
+            return 1.0
+        counts = self._val_pair_counts
+        frames = batch["frame"].tolist() if torch.is_tensor(batch["frame"]) else batch["frame"]
+        B, T = pose.shape[:2]
+        weights = [
+            1.0 / counts.get((str(batch["sequence"][b]), int(frames[b]) + k), 1)
+            for b in range(B)
+            for k in range(T)
+        ]
+        return torch.tensor(weights, dtype=torch.float32, device=pose.device)
 
     def on_validation_epoch_end(self) -> None:
         if self.trainer.sanity_checking or self.val_rpe_trans.update_count == 0:
