@@ -279,10 +279,24 @@ def test_duplicate_and_backward_times_are_dropped(drive_files):
     imu[150] = imu[149]  # a duplicate line
     imu[200] = imu[198] - 1000  # a step back
     write_raw_drive(f["raw"], DRIVE, f["cam"], imu, fields)
-    with pytest.warns(OxtsTimestampWarning, match=r"dropped 2 sample\(s\).*first at line 151"):
+    stamps = f["oxts"] / "timestamps.txt"
+    lines = stamps.read_text().splitlines(keepends=True)
+    lines[300] = "\n"  # a lost sample, as in some KITTI raw files; its data file stays
+    stamps.write_text("".join(lines))
+    cam = DRIVE.sync_camera_times(f["raw"])
+    lines = cam.read_text().splitlines(keepends=True)
+    lines[DRIVE.first + 10] = "\n"  # a blank camera line inside the sequence is left out
+    cam.write_text("".join(lines))
+    with pytest.warns(OxtsTimestampWarning, match=r"dropped 3 sample\(s\): 1 blank line\(s\) "
+                      r"and 2 whose time.*first at line 151"):  # fmt: skip
         summary = _build(f)
     rec = read_imu(f["odo"] / "sequences" / SEQ)
-    assert np.all(np.diff(rec.times) > 0) and summary.n_dropped == 2
+    assert np.all(np.diff(rec.times) > 0) and summary.n_dropped == 3
+    assert not np.isin(np.round(rec.fields[:, 0], 6), np.round(fields[[150, 200, 300], 0], 6)).any()
+    lines[DRIVE.first] = "\n"  # but frame 0's time is needed
+    cam.write_text("".join(lines))
+    with pytest.raises(KittiFormatError, match=rf"timestamps\.txt:{DRIVE.first + 1}: blank line"):
+        _build(f)
     assert increasing_mask(np.array([0.0, 1.0, 1.0, 0.5, 2.0])).tolist() == [
         True, True, False, False, True]  # fmt: skip
 

@@ -21,7 +21,7 @@ camera times minus their first one are checked against ``times.txt`` (an
 before frame 0 to the first one at or after the last frame.
 
 Timestamp faults, decided here: a sample whose time is not after every earlier one (a duplicate
-line, or the clock stepping back) is dropped, as the reader of the written files requires
+line, or the clock stepping back) or whose line is blank is dropped, as the reader of the written files requires
 increasing times and a repeated time carries no new information; a step longer than 1.5 times
 the median step is a hole, reported (not filled): :func:`~egofusion.data.kitti_imu.pair_windows`
 interpolates across it and flags the frame pairs with too few samples. Both warn with an
@@ -175,9 +175,13 @@ def parse_raw_timestamp(text: str, day: dt.date) -> float:
     return days * 86400.0 + h * 3600.0 + mi * 60.0 + float(m.group(6))
 
 
-def read_raw_timestamps(path: PathLike, day: dt.date | None = None) -> np.ndarray:
+def read_raw_timestamps(
+    path: PathLike, day: dt.date | None = None, allow_blank: bool = False
+) -> np.ndarray:
     """A KITTI raw ``timestamps.txt`` -> ``(N,)`` seconds since midnight of ``day`` (default:
-    the first line's date). Trailing blank lines are ignored; any other line that is not
+    the first line's date). Trailing blank lines are ignored; a blank line before the last is
+    NaN with ``allow_blank`` (KITTI raw has such lines where a sample was lost; the line still
+    counts, as the data files are numbered by line); any other line that is not
     ``YYYY-MM-DD HH:MM:SS.fraction`` is a :class:`KittiFormatError` naming file:line."""
     path = Path(path)
     what = "one time a line as KITTI raw writes it (2011-10-03 12:55:34.864338432)"
@@ -186,6 +190,9 @@ def read_raw_timestamps(path: PathLike, day: dt.date | None = None) -> np.ndarra
         lines.pop()
     out = np.empty(len(lines), dtype=np.float64)
     for i, line in enumerate(lines):
+        if allow_blank and not line.strip():
+            out[i] = np.nan
+            continue
         try:
             if day is None:
                 day = dt.date.fromisoformat(line.strip()[:10])
@@ -273,12 +280,14 @@ def read_calib_time(path: PathLike) -> str:
 
 
 def increasing_mask(times: np.ndarray) -> np.ndarray:
-    """``(N,)`` bool: True where a time is after every earlier one (the first always). False
-    marks duplicates and the samples after a backward step until the clock passes its peak."""
+    """``(N,)`` bool: True where a time is finite and after every earlier finite one. False
+    marks blank lines (NaN), duplicates and the samples after a backward step until the clock
+    passes its earlier peak."""
     times = np.asarray(times, dtype=np.float64)
-    keep = np.ones(len(times), dtype=bool)
-    if len(times) > 1:
-        keep[1:] = times[1:] > np.maximum.accumulate(times)[:-1]
+    finite = np.isfinite(times)
+    peak = np.maximum.accumulate(np.where(finite, times, -np.inf))  # (N,) running maximum
+    keep = finite.copy()
+    keep[1:] &= times[1:] > peak[:-1]
     return keep
 
 
@@ -399,20 +408,25 @@ def build_sequence_imu(
     calib_time = read_calib_time(calib_path)
 
     # Odometry frame i is synced frame first + i; one offset maps raw time onto times.txt's.
-    cam = read_raw_timestamps(cam_path, drive.day)
+    cam = read_raw_timestamps(cam_path, drive.day, allow_blank=True)
     if len(cam) <= drive.last:
         raise KittiFormatError(
             f"{cam_path}: {len(cam)} frame time(s); sequence {seq_id} is synced frames "
             f"{drive.first}-{drive.last} of {drive.name}, so at least {drive.last + 1} expected"
         )
     cam = cam[drive.first : drive.last + 1]
+    if not np.isfinite(cam[0]):
+        raise KittiFormatError(
+            f"{cam_path}:{drive.first + 1}: blank line; the time of synced frame {drive.first}, "
+            f"frame 0 of sequence {seq_id}, is what aligns the IMU"
+        )
     if len(cam) != len(times):
         raise KittiFormatError(
             f"{times_path}: {len(times)} frame(s), but sequence {seq_id} is synced frames "
             f"{drive.first}-{drive.last} of {drive.name} ({len(cam)} frames in {cam_path})"
         )
-    clock = (cam - cam[0]) - (times - times[0])
-    worst = int(np.argmax(np.abs(clock)))
+    clock = (cam - cam[0]) - (times - times[0])  # NaN at blank lines, left out
+    worst = int(np.nanargmax(np.abs(clock)))
     clock_diff = float(abs(clock[worst]))
     if clock_diff > clock_tolerance:
         warnings.warn(
@@ -426,14 +440,16 @@ def build_sequence_imu(
     offset = times[0] - cam[0]
 
     stamps_path = oxts / "timestamps.txt"
-    t_raw = read_raw_timestamps(stamps_path, drive.day)
+    t_raw = read_raw_timestamps(stamps_path, drive.day, allow_blank=True)
     keep = increasing_mask(t_raw)
     n_dropped = int((~keep).sum())
     if n_dropped:
         first_bad = int(np.flatnonzero(~keep)[0])
+        n_blank = int(np.isnan(t_raw).sum())
         warnings.warn(
-            f"{stamps_path}: dropped {n_dropped} sample(s) whose time is not after every "
-            f"earlier line's (duplicates or a backward step; first at line {first_bad + 1})",
+            f"{stamps_path}: dropped {n_dropped} sample(s): {n_blank} blank line(s) and "
+            f"{n_dropped - n_blank} whose time is not after every earlier line's (duplicates or "
+            f"a backward step); the first at line {first_bad + 1}",
             OxtsTimestampWarning,
             stacklevel=2,
         )
