@@ -46,7 +46,7 @@ ENCODER_FEATURES = {
 }
 # The sequence family (B, T, C): shapes and fusion in test_modalities, trained in
 # test_modality_plugin (an end-to-end run).
-SEQUENCE_ENCODER_FEATURES = {"cnn1d": 256, "cnn1d_tiny": 16}
+SEQUENCE_ENCODER_FEATURES = {"cnn1d": 256, "cnn1d_tiny": 16, "bilstm": 256, "bilstm_tiny": 16}
 SMALL_CNN_FLOW_DEPTH = (
     "+fusion.branch_encoders.flow_depth={_target_: egofusion.models.encoders.build_encoder, "
     "_partial_: true, name: small_cnn}"

@@ -61,11 +61,13 @@ def toy_seq():
 
 
 def test_the_first_three_are_rgb_flow_depth_and_the_tables_follow_them():
-    assert tuple(MODALITIES) == DEFAULT_MODALITIES == available_modalities()[:3]
-    assert dict(MODALITY_CHANNELS) == {"rgb": 3, "rgb_next": 3, "flow": 2, "depth": 1}
+    assert tuple(MODALITIES)[:3] == DEFAULT_MODALITIES == available_modalities()[:3]
+    # imu (modalities/imu.py) is the fourth built-in.
+    assert tuple(MODALITIES) == (*DEFAULT_MODALITIES, "imu")
+    assert dict(MODALITY_CHANNELS) == {"rgb": 3, "rgb_next": 3, "flow": 2, "depth": 1, "imu": 6}
     assert dict(GROUPINGS) == {
-        "paper": (("rgb",), ("flow", "depth")),
-        "per_modality": (("rgb",), ("flow",), ("depth",)),
+        "paper": (("rgb",), ("flow", "depth"), ("imu",)),
+        "per_modality": (("rgb",), ("flow",), ("depth",), ("imu",)),
     }
     rgb, flow, depth = map(get_modality, DEFAULT_MODALITIES)
     assert (rgb.dtype, flow.dtype, depth.dtype) == ("uint8", "float16", "float16")
@@ -88,7 +90,7 @@ def test_the_order_is_rgb_flow_depth_whatever_is_imported_first():
         "print(available_modalities(), list(group_branches(['depth', 'flow', 'rgb'])))\n"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert out.stdout.strip() == "('rgb', 'flow', 'depth') ['rgb', 'flow_depth']"
+    assert out.stdout.strip() == "('rgb', 'flow', 'depth', 'imu') ['rgb', 'flow_depth']"
 
 
 def test_a_registered_modality_joins_every_table_and_leaves_with_unregister(toy_seq):
@@ -113,7 +115,7 @@ def test_declarations_are_checked_and_names_are_unique():
     with pytest.raises(ValueError, match="built in"):
         unregister_modality("depth")
     with pytest.raises(KeyError, match="data.modality_plugins"):
-        get_modality("imu")
+        get_modality("no_such_modality")
 
 
 def test_plugins_load_from_a_module_path_or_a_file(tmp_path):
@@ -178,8 +180,9 @@ def test_sequence_modalities_get_their_own_family_and_shape_check(toy_seq):
         model({**batch, "toy_seq": torch.randn(2, 4, 16, 24)})
     with pytest.raises(ValueError, match=r"must be \(B, 2, H, W\)"):
         model({**batch, "flow": torch.randn(2, 5, 2)})
-    with pytest.raises(ValueError, match="EarlyFusion stacks image channels"):
-        EarlyFusion(["toy_seq"], encoder=tiny, head=head)
+    # Early fusion gives a sequence modality its own sequence encoder (images are stacked).
+    early = EarlyFusion(["toy_seq"], encoder=tiny, head=head)
+    assert early.encoder is None and early.sequence_encoders["toy_seq"].family == "cnn1d"
     # A 2-D CNN forced onto the sequence branch is refused, naming the branch and the family.
     with pytest.raises(ValueError, match="branch 'toy_seq'.*cnn2d"):
         IntermediateFusion(["toy_seq"], encoder=tiny, head=head, branch_encoders={"toy_seq": tiny})

@@ -1,7 +1,8 @@
-"""Input modalities, one declaration each: rgb, flow and depth first, then any plugin.
+"""Input modalities, one declaration each: rgb, flow, depth and imu first, then any plugin.
 
 ``rgb.py``, ``flow.py`` and ``depth.py`` declare the dissertation's three inputs
-(:class:`~egofusion.modalities.base.Modality`); ``registry.py`` holds the name ->
+(:class:`~egofusion.modalities.base.Modality`), ``imu.py`` the accelerometer and gyroscope
+between two frames (a sequence modality); ``registry.py`` holds the name ->
 declaration table that the data module, the cache, the dataset and the fusion stages derive
 from. docs/EXTENDING.md walks through adding one.
 """

@@ -1,6 +1,6 @@
 """The modality registry: name -> :class:`~egofusion.modalities.base.Modality`, in order.
 
-rgb, flow and depth are registered first (their modules are imported on the first look-up).
+rgb, flow, depth and imu are registered first (their modules are imported on the first look-up).
 A user's modality joins from outside ``src/`` in one of three ways, all ending in
 :func:`register_modality`:
 
@@ -36,7 +36,7 @@ __all__ = [
 ]
 
 ENTRY_POINT_GROUP = "egofusion.modalities"
-_BUILTINS = ("rgb", "flow", "depth")
+_BUILTINS = ("rgb", "flow", "depth", "imu")
 _REGISTRY: dict[str, Modality] = {}
 _loaded = False
 
@@ -83,16 +83,16 @@ def register_modality(modality: Modality, *, replace: bool = False) -> Modality:
 
 
 def unregister_modality(name: str) -> None:
-    """Remove a registered plugin modality (tests); rgb, flow and depth stay."""
+    """Remove a registered plugin modality (tests); rgb, flow, depth and imu stay."""
     if name in _BUILTINS:
         raise ValueError(f"modality {name!r} is built in and cannot be removed")
     _REGISTRY.pop(name, None)
 
 
 def available_modalities() -> tuple[str, ...]:
-    """Registered names: rgb, flow, depth, then plugins in registration order.
+    """Registered names: rgb, flow, depth, imu, then plugins in registration order.
 
-    The first three keep their order whichever of their modules was imported first: it is the
+    The built-ins keep their order whichever of their modules was imported first: it is the
     canonical order of the inputs, so of the branches and of the features the head reads.
     """
     _ensure_loaded()

@@ -11,7 +11,8 @@ Contract of an :class:`Encoder`: ``forward((B, C, H, W)) -> (B, out_features)``,
 pooled, so any image size works; ``out_features`` is the width the head must accept. Its
 ``family`` says which inputs it takes: ``cnn2d`` images (the CNNs and ResNets here), ``cnn1d``
 sequences ``(B, T, C)`` (:class:`SequenceConvEncoder`, registered as ``cnn1d`` and
-``cnn1d_tiny``), as sequence modalities declare (``egofusion.modalities``).
+``cnn1d_tiny``), ``lstm`` sequences too (:class:`SequenceLSTMEncoder`, ``bilstm`` and
+``bilstm_tiny``), as sequence modalities declare (``egofusion.modalities``).
 
 Nothing here downloads unless asked: pretrained weights are read from the local torch hub cache
 (``torch.hub.get_dir()/checkpoints/<file>``); if absent, :class:`PretrainedWeightsMissing` says
@@ -34,6 +35,7 @@ __all__ = [
     "Encoder",
     "ConvEncoder",
     "SequenceConvEncoder",
+    "SequenceLSTMEncoder",
     "ResNetEncoder",
     "PretrainedWeightsMissing",
     "register_encoder",
@@ -270,6 +272,58 @@ def cnn1d_tiny(in_channels: int, pretrained: bool = False, allow_download: bool 
     """Two conv1d blocks 8-16 -> 16 features; the sequence counterpart of test_tiny (tests)."""
     _no_pretrained("cnn1d_tiny", pretrained)
     return SequenceConvEncoder(in_channels, channels=(8, 16))
+
+
+class SequenceLSTMEncoder(Encoder):
+    """A (bidirectional) LSTM over time: ``(B, T, C) -> (B, out_features)``, the last layer's
+    final hidden states (forward after sample T, backward after sample 1) concatenated, so
+    ``out_features = hidden * (2 if bidirectional else 1)``. Family ``lstm``, for sequence
+    modalities (Selective Sensor Fusion's IMU encoder: 2 layers, hidden 128, bidirectional).
+
+    Args:
+        in_channels: channels C of a sample (6 for an IMU).
+        hidden: hidden units per direction.
+        layers: stacked LSTM layers.
+        bidirectional: also read the window backwards.
+    """
+
+    family = "lstm"
+
+    def __init__(
+        self, in_channels: int, hidden: int, layers: int = 2, bidirectional: bool = True
+    ) -> None:
+        if hidden < 1 or layers < 1:
+            raise ValueError(f"hidden={hidden}, layers={layers}: both must be >= 1")
+        directions = 2 if bidirectional else 1
+        super().__init__(in_channels, hidden * directions)
+        self.directions = directions
+        self.lstm = nn.LSTM(
+            in_channels, hidden, num_layers=layers, batch_first=True, bidirectional=bidirectional
+        )
+
+    def forward(self, x: Tensor) -> Tensor:
+        if x.ndim != 3 or x.shape[2] != self.in_channels:
+            raise ValueError(
+                f"{type(self).__name__} expects (B, T, {self.in_channels}), got {tuple(x.shape)}"
+            )
+        _, (h, _) = self.lstm(x)  # h (layers * directions, B, hidden)
+        return torch.cat(list(h[-self.directions :]), dim=1)  # (B, out_features)
+
+
+@register_encoder("bilstm")
+def bilstm(in_channels: int, pretrained: bool = False, allow_download: bool = False) -> Encoder:
+    """A 2-layer bidirectional LSTM, hidden 128 -> 256 features (sequence modalities)."""
+    _no_pretrained("bilstm", pretrained)
+    return SequenceLSTMEncoder(in_channels, hidden=128, layers=2, bidirectional=True)
+
+
+@register_encoder("bilstm_tiny")
+def bilstm_tiny(
+    in_channels: int, pretrained: bool = False, allow_download: bool = False
+) -> Encoder:
+    """A 1-layer bidirectional LSTM, hidden 8 -> 16 features; bilstm's counterpart for tests."""
+    _no_pretrained("bilstm_tiny", pretrained)
+    return SequenceLSTMEncoder(in_channels, hidden=8, layers=1, bidirectional=True)
 
 
 # --------------------------------------------------------------------------------------------

@@ -23,7 +23,8 @@ dissertation's two ResNet18s; a plugin modality is a branch of its own unless it
 ``[flow, depth]`` is a single 3-channel ``flow_depth`` branch under the paper grouping. A branch
 holds modalities of one kind: images are concatenated on channels, sequences on their last
 axis. A sequence branch gets its declaration's encoder (a 1-D CNN or LSTM family) unless
-``branch_encoders`` names one; early fusion stacks image channels only.
+``sequence_encoder`` (every sequence branch) or ``branch_encoders`` (one branch) names one;
+early fusion stacks image channels only and gives each sequence modality its own encoder.
 """
 
 from __future__ import annotations
@@ -44,6 +45,7 @@ __all__ = [
     "PoseOutput",
     "FusionStage",
     "build_branch_encoders",
+    "sequence_encoder_factory",
     "branch_kind",
     "input_members",
     "normalize_modalities",
@@ -253,13 +255,47 @@ def _check_pose(owner: str, pose: Tensor, batch_size: int) -> Tensor:
     return pose
 
 
+SequenceEncoder = str | EncoderFactory | None  # a registered encoder name, or a factory
+
+
+def sequence_encoder_factory(
+    members: Sequence[str], sequence_encoder: SequenceEncoder = None, owner: str = "model"
+) -> EncoderFactory:
+    """The encoder factory of a sequence branch: ``sequence_encoder`` (a registered name such as
+    ``"bilstm"``, or a factory; the config's ``fusion.sequence_encoder``) if given, else the
+    encoder its first modality's declaration names (``Modality.encoder``, ``cnn1d`` for imu)."""
+    if sequence_encoder is not None:
+        if isinstance(sequence_encoder, str):
+            return partial(build_encoder, sequence_encoder)
+        return sequence_encoder
+    declared = _declaration(members[0]).encoder
+    if declared is None:
+        raise ValueError(
+            f"{owner} holds sequence modalities {list(members)} whose declaration names no "
+            "encoder; set Modality.encoder, fusion.sequence_encoder=<name> or "
+            "+fusion.branch_encoders.<branch>=..."
+        )
+    return partial(build_encoder, declared)
+
+
+def _check_family(enc: nn.Module, kind: str, what: str) -> None:
+    family = getattr(enc, "family", "cnn2d")
+    if family not in ENCODER_FAMILIES[kind]:
+        raise ValueError(
+            f"{what} got a {family} encoder ({type(enc).__name__}); {kind} inputs take "
+            f"{list(ENCODER_FAMILIES[kind])}"
+        )
+
+
 def build_branch_encoders(
     branches: Mapping[str, tuple[str, ...]],
     encoder: EncoderFactory,
     overrides: Mapping[str, EncoderFactory] | None,
+    sequence_encoder: SequenceEncoder = None,
 ) -> nn.ModuleDict:
     """One encoder per branch: the override by branch name, else ``encoder`` for an image
-    branch, else the sequence declaration's own encoder; its family must take the branch."""
+    branch, else ``sequence_encoder`` or the sequence declaration's own encoder
+    (:func:`sequence_encoder_factory`); its family must take the branch."""
     overrides = dict(overrides or {})
     unknown = sorted(set(overrides) - set(branches))
     if unknown:
@@ -272,21 +308,9 @@ def build_branch_encoders(
         kind = branch_kind(members, f"branch {name!r}")
         factory = overrides.get(name)
         if factory is None and kind == "sequence":
-            declared = _declaration(members[0]).encoder
-            if declared is None:
-                raise ValueError(
-                    f"branch {name!r} holds sequence modalities {list(members)} whose "
-                    "declaration names no encoder; set Modality.encoder or "
-                    f"+fusion.branch_encoders.{name}=..."
-                )
-            factory = partial(build_encoder, declared)
+            factory = sequence_encoder_factory(members, sequence_encoder, f"branch {name!r}")
         enc = (factory or encoder)(in_channels=_channels(members))
-        family = getattr(enc, "family", "cnn2d")
-        if family not in ENCODER_FAMILIES[kind]:
-            raise ValueError(
-                f"branch {name!r} ({kind} modalities {list(members)}) got a {family} encoder "
-                f"({type(enc).__name__}); {kind} inputs take {list(ENCODER_FAMILIES[kind])}"
-            )
+        _check_family(enc, kind, f"branch {name!r} ({kind} modalities {list(members)})")
         out[name] = enc
     return out
 
@@ -336,6 +360,8 @@ class IntermediateFusion(FusionStage):
         head: factory ``head(in_features=F)``; F = sum of the branch encoders' ``out_features``
             (1024 for two ResNet18s).
         grouping: "paper" (rgb | flow+depth) or "per_modality" (rgb | flow | depth).
+        sequence_encoder: the encoder of every sequence branch (imu), a registered name such
+            as ``"bilstm"``; None: each declaration's (``cnn1d`` for imu).
     """
 
     def __init__(
@@ -345,10 +371,13 @@ class IntermediateFusion(FusionStage):
         head: HeadFactory,
         grouping: str = "paper",
         branch_encoders: Mapping[str, EncoderFactory] | None = None,
+        sequence_encoder: SequenceEncoder = None,
     ) -> None:
         super().__init__(group_branches(modalities, grouping))
         self.grouping = grouping
-        self.encoders = build_branch_encoders(self.branch_modalities, encoder, branch_encoders)
+        self.encoders = build_branch_encoders(
+            self.branch_modalities, encoder, branch_encoders, sequence_encoder
+        )
         self.in_features = sum(enc.out_features for enc in self.encoders.values())
         self.head = head(in_features=self.in_features)
 
@@ -368,30 +397,60 @@ class IntermediateFusion(FusionStage):
 class EarlyFusion(FusionStage):
     """Raw inputs concatenated on channels (rgb 3 + flow 2 + depth 1) -> one encoder -> head.
 
+    Sequence modalities (imu) have no channels to stack onto an image: each gets a sequence
+    encoder of its own, and its features join the image encoder's before the head
+    (``[imu]`` alone: one sequence encoder and the head).
+
     Args:
-        modalities: image modalities, stacked on channels in registry order (rgb, flow, depth).
-        encoder: factory ``encoder(in_channels=C)``, C = total channels (6 for all three).
-        head: factory ``head(in_features=encoder.out_features)``.
+        modalities: image modalities, stacked on channels in registry order (rgb, flow, depth),
+            and any sequence modalities.
+        encoder: factory ``encoder(in_channels=C)``, C = total image channels (6 for all three).
+        head: factory ``head(in_features=F)``, F = the image encoder's ``out_features`` plus
+            each sequence encoder's.
+        sequence_encoder: the encoder of every sequence modality, a registered name such as
+            ``"bilstm"``; None: each declaration's (``cnn1d`` for imu).
+
+    Attributes: ``inputs`` (the stacked image batch keys, empty without images), ``encoder``
+    (their encoder, None without images), ``sequence_encoders`` (modality -> encoder).
     """
 
     def __init__(
-        self, modalities: Sequence[str], encoder: EncoderFactory, head: HeadFactory
+        self,
+        modalities: Sequence[str],
+        encoder: EncoderFactory,
+        head: HeadFactory,
+        sequence_encoder: SequenceEncoder = None,
     ) -> None:
         mods = input_members(normalize_modalities(modalities))
-        if branch_kind(mods, "EarlyFusion") != "image":
-            raise ValueError(
-                f"EarlyFusion stacks image channels; {list(mods)} are sequence modalities: use "
-                "fusion=intermediate or fusion=late"
-            )
-        super().__init__({"_".join(mods): mods})
-        self.inputs = mods
-        self.encoder = encoder(in_channels=_channels(mods))
-        self.in_features = self.encoder.out_features
+        images = tuple(m for m in mods if _declaration(m).kind == "image")
+        sequences = tuple(m for m in mods if _declaration(m).kind == "sequence")
+        branches = {"_".join(images): images} if images else {}
+        branches.update({m: (m,) for m in sequences})
+        super().__init__(branches)
+        self.inputs = images
+        self.encoder = encoder(in_channels=_channels(images)) if images else None
+        if self.encoder is not None:
+            _check_family(self.encoder, "image", f"EarlyFusion's image encoder ({list(images)})")
+        self.sequence_encoders = nn.ModuleDict()
+        for m in sequences:
+            factory = sequence_encoder_factory((m,), sequence_encoder, f"EarlyFusion[{m}]")
+            enc = factory(in_channels=_channels((m,)))
+            _check_family(enc, "sequence", f"EarlyFusion's {m!r} encoder")
+            self.sequence_encoders[m] = enc
+        self.in_features = (0 if self.encoder is None else self.encoder.out_features) + sum(
+            enc.out_features for enc in self.sequence_encoders.values()
+        )
         self.head = head(in_features=self.in_features)
 
     def features(self, batch: Mapping[str, Tensor]) -> Tensor:
-        x = gather_modalities(batch, self.inputs, type(self).__name__)  # (B, C, H, W)
-        return self.encoder(x)  # (B, F)
+        owner = type(self).__name__
+        feats = []
+        if self.encoder is not None:
+            x = gather_modalities(batch, self.inputs, owner)  # (B, C, H, W)
+            feats.append(self.encoder(x))  # (B, F_image)
+        for m, enc in self.sequence_encoders.items():
+            feats.append(enc(gather_modalities(batch, (m,), owner)))  # (B, T, C) -> (B, F_m)
+        return feats[0] if len(feats) == 1 else torch.cat(feats, dim=1)  # (B, F)
 
     def forward(self, batch: Mapping[str, Tensor]) -> PoseOutput:
         fused = self.features(batch)
@@ -405,7 +464,9 @@ class LateFusion(FusionStage):
     ``c_k (B, 3)`` from a linear layer on its features. The fused pose is
     ``sum_k softmax_k(c)_k * p_k`` per DoF, so the weighting depends on the input (e.g. flow can
     take over from RGB in the dark). The confidence layers start at zero, i.e. at the plain mean.
-    ``combine="mean"`` averages the branch poses with fixed weights 1/K.
+    ``combine="mean"`` averages the branch poses with fixed weights 1/K. A sequence branch
+    (imu) is an estimator like the others (its sequence encoder and a head), so it joins the
+    weighting and the auxiliary loss. ``sequence_encoder`` as for :class:`IntermediateFusion`.
 
     ``forward`` returns ``branch_poses`` (for the auxiliary loss, ``loss.late_fusion_loss``) and
     ``branch_weights (B, K, 3)``.
@@ -419,13 +480,16 @@ class LateFusion(FusionStage):
         grouping: str = "paper",
         branch_encoders: Mapping[str, EncoderFactory] | None = None,
         combine: str = "learned",
+        sequence_encoder: SequenceEncoder = None,
     ) -> None:
         super().__init__(group_branches(modalities, grouping))
         if combine not in ("learned", "mean"):
             raise ValueError(f"combine must be 'learned' or 'mean', got {combine!r}")
         self.grouping = grouping
         self.combine = combine
-        self.encoders = build_branch_encoders(self.branch_modalities, encoder, branch_encoders)
+        self.encoders = build_branch_encoders(
+            self.branch_modalities, encoder, branch_encoders, sequence_encoder
+        )
         self.heads = nn.ModuleDict(
             {name: head(in_features=enc.out_features) for name, enc in self.encoders.items()}
         )
