@@ -278,6 +278,7 @@ def test_duplicate_and_backward_times_are_dropped(drive_files):
     imu, fields = f["imu"].copy(), f["fields"].copy()
     imu[150] = imu[149]  # a duplicate line
     imu[200] = imu[198] - 1000  # a step back
+    imu[10] = imu[9]  # before frame 0: outside the sequence, not counted
     write_raw_drive(f["raw"], DRIVE, f["cam"], imu, fields)
     stamps = f["oxts"] / "timestamps.txt"
     lines = stamps.read_text().splitlines(keepends=True)
@@ -287,8 +288,8 @@ def test_duplicate_and_backward_times_are_dropped(drive_files):
     lines = cam.read_text().splitlines(keepends=True)
     lines[DRIVE.first + 10] = "\n"  # a blank camera line inside the sequence is left out
     cam.write_text("".join(lines))
-    with pytest.warns(OxtsTimestampWarning, match=r"dropped 3 sample\(s\): 1 blank line\(s\) "
-                      r"and 2 whose time.*first at line 151"):  # fmt: skip
+    pattern = r"dropped 3 sample\(s\) within frames 5-34: 1 blank line\(s\) and 2 whose time"
+    with pytest.warns(OxtsTimestampWarning, match=pattern + r".*first at line 151"):
         summary = _build(f)
     rec = read_imu(f["odo"] / "sequences" / SEQ)
     assert np.all(np.diff(rec.times) > 0) and summary.n_dropped == 3
@@ -299,6 +300,8 @@ def test_duplicate_and_backward_times_are_dropped(drive_files):
         _build(f)
     assert increasing_mask(np.array([0.0, 1.0, 1.0, 0.5, 2.0])).tolist() == [
         True, True, False, False, True]  # fmt: skip
+    assert increasing_mask(np.array([np.nan, 1.0, np.nan, 2.0])).tolist() == [
+        False, True, False, True]  # fmt: skip
 
 
 def test_times_txt_disagreement_warns_naming_both_files(drive_files):

@@ -442,17 +442,6 @@ def build_sequence_imu(
     stamps_path = oxts / "timestamps.txt"
     t_raw = read_raw_timestamps(stamps_path, drive.day, allow_blank=True)
     keep = increasing_mask(t_raw)
-    n_dropped = int((~keep).sum())
-    if n_dropped:
-        first_bad = int(np.flatnonzero(~keep)[0])
-        n_blank = int(np.isnan(t_raw).sum())
-        warnings.warn(
-            f"{stamps_path}: dropped {n_dropped} sample(s): {n_blank} blank line(s) and "
-            f"{n_dropped - n_blank} whose time is not after every earlier line's (duplicates or "
-            f"a backward step); the first at line {first_bad + 1}",
-            OxtsTimestampWarning,
-            stacklevel=2,
-        )
     index = np.flatnonzero(keep)  # (K,) line numbers - 1 of the samples kept
     t = t_raw[keep] + offset  # on times.txt's clock
     # From the last sample at or before frame 0 to the first at or after the last frame.
@@ -466,6 +455,20 @@ def build_sequence_imu(
             f"{drive.name}"
         )
     index, t = index[lo : hi + 1], t[lo : hi + 1]
+    # Drops are counted between the first and last line kept: the rest of the drive is unused.
+    span = slice(int(index[0]), int(index[-1]) + 1)
+    dropped = np.flatnonzero(~keep[span]) + span.start
+    n_dropped = int(dropped.size)
+    if n_dropped:
+        n_blank = int(np.isnan(t_raw[dropped]).sum())
+        warnings.warn(
+            f"{stamps_path}: dropped {n_dropped} sample(s) within frames {drive.first}-"
+            f"{drive.last}: {n_blank} blank line(s) and {n_dropped - n_blank} whose time is not "
+            f"after every earlier line's (duplicates or a backward step); the first at line "
+            f"{int(dropped[0]) + 1}",
+            OxtsTimestampWarning,
+            stacklevel=2,
+        )
 
     holes, median = find_holes(t)
     gaps = np.diff(t)[holes]
