@@ -45,6 +45,34 @@ motion blur                 on           image motion during the exposure, from 
 
 Noise at a reduced image scale is that of a real image downscaled by area averaging: a pixel at
 scale ``s`` bins ``1 / s^2`` native pixels (full well times that, read noise times its root).
+
+The IMU (``ImuNoise``, applied by imu.py to the 100 Hz accelerometer and gyroscope), per axis
+``measured = (1 + scale) * true + bias + bias_walk(t) + white``:
+
+==========================  ===================  ==============================================
+term                        default              source
+==========================  ===================  ==============================================
+accel white noise           0.01 m/s^2/sqrt(Hz)  GTSAM's KITTI example (IMUKittiExampleGPS,
+                                                 KittiEquivBiasedImu_metadata.txt, step
+                                                 0.01004 s); GTSAM reads it as a continuous
+                                                 density ("acc white noise in continuous"),
+                                                 so a 100 Hz sample's sigma is 0.1 m/s^2
+gyro white noise            1.75e-4 rad/s/sqrt   same; a 100 Hz sample's sigma 1.75e-3 rad/s
+                            (Hz)
+accel bias random walk      1.67e-4 m/s^3/sqrt   same (GTSAM's biasAccCovariance, continuous):
+                            (Hz)                 1.67e-5 m/s^2 a 0.01 s step
+gyro bias random walk       2.91e-6 rad/s^2/     same: 2.91e-7 rad/s a 0.01 s step
+                            sqrt(Hz)
+accel bias, per sequence    5 ug = 4.9e-5 m/s^2  OXTS RT3000-family manual: bias stability 5 ug
+                                                 (1 sigma)
+gyro bias, per sequence     0.01 deg/s           OXTS RT3000-family manual (1 sigma)
+scale factor, per sequence  0.1 % (1 sigma)      OXTS RT3000-family manual, accelerometer and
+                                                 gyro
+==========================  ===================  ==============================================
+
+A continuous white noise of density ``q`` sampled every ``dt`` has the per-sample sigma
+``q / sqrt(dt)``; a random walk of density ``q`` grows by ``q sqrt(dt)`` a step and reaches
+``q sqrt(t)`` after ``t`` s.
 """
 
 from __future__ import annotations
@@ -56,6 +84,7 @@ import numpy as np
 __all__ = [
     "LidarNoise",
     "CameraNoise",
+    "ImuNoise",
     "SensorNoise",
     "SENSOR_NOISE",
     "DEFAULT_SENSOR_NOISE",
@@ -111,12 +140,29 @@ class CameraNoise:
 
 
 @dataclass(frozen=True)
+class ImuNoise:
+    """Accelerometer and gyroscope imperfections (module table for sources); every term is off
+    at 0. White noise and bias walks are continuous-time densities (GTSAM's convention), the
+    biases and scale factors 1-sigma constants of a sequence."""
+
+    accel_white: float = 0.01  # m/s^2/sqrt(Hz): sigma 0.1 m/s^2 a sample at 100 Hz
+    gyro_white: float = 1.75e-4  # rad/s/sqrt(Hz): sigma 1.75e-3 rad/s a sample at 100 Hz
+    accel_bias_walk: float = 1.67e-4  # m/s^3/sqrt(Hz)
+    gyro_bias_walk: float = 2.91e-6  # rad/s^2/sqrt(Hz)
+    accel_bias: float = 5e-6 * 9.80665  # m/s^2: 5 ug
+    gyro_bias: float = float(np.deg2rad(0.01))  # rad/s: 0.01 deg/s
+    accel_scale: float = 1e-3
+    gyro_scale: float = 1e-3
+
+
+@dataclass(frozen=True)
 class SensorNoise:
-    """A named pair of sensor models; ``None`` means that sensor is perfect."""
+    """Named sensor models; ``None`` means that sensor is perfect (the IMU unless given)."""
 
     name: str
     lidar: LidarNoise | None
     camera: CameraNoise | None
+    imu: ImuNoise | None = None
 
     def describe(self) -> dict:
         """Plain dict of every parameter (goes into the world's manifest)."""
@@ -124,16 +170,19 @@ class SensorNoise:
             "name": self.name,
             "lidar": None if self.lidar is None else asdict(self.lidar),
             "camera": None if self.camera is None else asdict(self.camera),
+            "imu": None if self.imu is None else asdict(self.imu),
         }
 
 
 SENSOR_NOISE: dict[str, SensorNoise] = {
-    "kitti": SensorNoise("kitti", LidarNoise(), CameraNoise()),
+    "kitti": SensorNoise("kitti", LidarNoise(), CameraNoise(), ImuNoise()),
     "none": SensorNoise("none", None, None),
     "lidar": SensorNoise("lidar", LidarNoise(), None),
     "camera": SensorNoise("camera", None, CameraNoise()),
     # Like KITTI's unsynced raw "extract" scans: no motion compensation at all.
-    "kitti-unsynced": SensorNoise("kitti-unsynced", LidarNoise(sweep_residual=1.0), CameraNoise()),
+    "kitti-unsynced": SensorNoise(
+        "kitti-unsynced", LidarNoise(sweep_residual=1.0), CameraNoise(), ImuNoise()
+    ),
 }
 DEFAULT_SENSOR_NOISE = "kitti"
 
@@ -356,7 +405,8 @@ def camera_rng(seed: int, seq_id: str, frame: int) -> np.random.Generator:
 
 
 def with_overrides(noise: SensorNoise, **lidar_or_camera: dict) -> SensorNoise:
-    """A copy with some fields replaced: ``with_overrides(n, lidar={"range_sigma": 0})``."""
+    """A copy with some fields replaced: ``with_overrides(n, lidar={"range_sigma": 0})``
+    (keys ``lidar``, ``camera``, ``imu``)."""
     lid = (
         noise.lidar
         if "lidar" not in lidar_or_camera
@@ -367,4 +417,9 @@ def with_overrides(noise: SensorNoise, **lidar_or_camera: dict) -> SensorNoise:
         if "camera" not in lidar_or_camera
         else replace(noise.camera or CameraNoise(), **lidar_or_camera["camera"])
     )
-    return SensorNoise(f"{noise.name}+custom", lid, cam)
+    imu = (
+        noise.imu
+        if "imu" not in lidar_or_camera
+        else replace(noise.imu or ImuNoise(), **lidar_or_camera["imu"])
+    )
+    return SensorNoise(f"{noise.name}+custom", lid, cam, imu)

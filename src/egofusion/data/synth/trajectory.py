@@ -26,6 +26,7 @@ __all__ = [
     "MotionProfile",
     "MOTION_PROFILES",
     "Trajectory",
+    "MotionTrack",
     "generate_trajectory",
     "motion_stats",
     "CAMERA_HEIGHT",
@@ -50,6 +51,8 @@ A_MAX = 3.0
 ACC_LIMIT = 3.3  # m/s^2: an episode that, on top of a corner's braking, needs more is not used
 #: Frame steps (m) of REFERENCE.md's table "Stops and slow traffic": shares below 0.1/0.3/0.5 m.
 SLOW_STEPS = (0.1, 0.3, 0.5)
+#: Weights of the three sinusoids of each body angle (pitch, roll) in ``_body_motion``.
+BODY_WEIGHTS = np.array([0.6, 0.3, 0.1])
 
 
 @dataclass(frozen=True)
@@ -87,6 +90,62 @@ MOTION_PROFILES: dict[str, MotionProfile] = {
 }
 
 
+#: Grid seconds the motion track keeps past the last frame, so the IMU's spline (imu.py) has
+#: samples on both sides of every frame it covers but the first.
+TRACK_MARGIN_S = 1.0
+
+
+@dataclass(frozen=True)
+class MotionTrack:
+    """The ego motion on the 50 Hz integration grid (``SUBSTEPS`` per frame), from the first
+    frame to ``TRACK_MARGIN_S`` past the last: what the IMU (imu.py) differentiates.
+
+    Grid arrays ``(K,)`` at real times ``t = j * dt`` (frame ``i`` is grid point
+    ``i * SUBSTEPS``), in the raw world (x right, y down, z forward): ``heading`` rad (yaw
+    about y, unwrapped), ``x``, ``z`` m, ``s`` m of arc length, ``speed`` m/s, ``tau`` s of the
+    cruise clock. Two parts are closed-form, so their derivatives are exact: the road elevation
+    ``h(s) = sum(elev_amp * sin(2 pi s / elev_lam + elev_phase))`` (m, up; the camera is
+    ``CAMERA_HEIGHT`` above it and pitched by ``arctan(dh/ds)``) and the body's pitch and roll
+    on its suspension, ``body = ((amp, freq (3,), phase (3,)) pitch, (...) roll)``: rad, Hz,
+    rad of ``amp * sum(BODY_WEIGHTS * sin(2 pi freq tau + phase))`` in the cruise clock.
+    A frame's pose (``Trajectory.T_w_cam0``) is
+    ``G_w_raw @ [R_y(heading) R_x(arctan(h') + pitch) R_z(roll) | (x, -(h + CAMERA_HEIGHT), z)]``
+    at its grid point.
+    """
+
+    dt: float
+    t: np.ndarray
+    heading: np.ndarray
+    x: np.ndarray
+    z: np.ndarray
+    s: np.ndarray
+    speed: np.ndarray
+    tau: np.ndarray
+    elev_amp: np.ndarray
+    elev_lam: np.ndarray
+    elev_phase: np.ndarray
+    body: tuple[tuple[float, np.ndarray, np.ndarray], tuple[float, np.ndarray, np.ndarray]]
+
+    def elevation(self, s: np.ndarray, order: int = 0) -> np.ndarray:
+        """``d^order h / ds^order`` (m per m^order) at arc lengths ``s (K,)``, order 0-3."""
+        k = 2.0 * np.pi / self.elev_lam
+        arg = np.asarray(s, dtype=np.float64)[..., None] * k + self.elev_phase
+        wave = (np.sin, np.cos, lambda a: -np.sin(a), lambda a: -np.cos(a))[order](arg)
+        return (self.elev_amp * k**order * wave).sum(-1)
+
+    def body_motion(self, tau: np.ndarray, order: int = 0) -> tuple[np.ndarray, np.ndarray]:
+        """``d^order / dtau^order`` of the body's (pitch, roll) (rad per s^order) at cruise
+        clock times ``tau (K,)``, order 0-2."""
+        tau = np.asarray(tau, dtype=np.float64)
+        out = []
+        for amp, freq, phase in self.body:
+            w = 2.0 * np.pi * freq
+            arg = w * tau[..., None] + phase
+            wave = (np.sin, np.cos, lambda a: -np.sin(a))[order](arg)
+            out.append(amp * (BODY_WEIGHTS * w**order * wave).sum(-1))
+        return out[0], out[1]
+
+
 @dataclass(frozen=True)
 class Trajectory:
     """Ego motion of one sequence plus the dense road centreline it implies.
@@ -97,7 +156,8 @@ class Trajectory:
     the car stands still: a stop is a pause of the cruise schedule). Road arrays have length M, ``road_ds`` m apart, in
     the raw world: ``road_s (M,)``, ``road_xz (M, 2)``, ``road_heading (M,)`` rad (unwrapped,
     forward = (sin, 0, cos)), ``road_h (M,)`` elevation (m, up), ``road_slope (M,)`` dh/ds.
-    ``G_w_raw (4, 4)`` maps raw-world points to the final world.
+    ``G_w_raw (4, 4)`` maps raw-world points to the final world. ``motion``: the same motion
+    at the 50 Hz integration step between the frames (``MotionTrack``), for the IMU.
     """
 
     seq_id: str
@@ -115,6 +175,8 @@ class Trajectory:
     road_slope: np.ndarray
     road_ds: float
     G_w_raw: np.ndarray
+    #: the motion between the frames on the 50 Hz grid, for the IMU (None: not kept)
+    motion: MotionTrack | None = None
 
     def road_at(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Interpolate the road at arc lengths ``s (K,)``: ``xz (K, 2)``, heading, h, slope."""
@@ -585,6 +647,13 @@ def generate_trajectory(seq_id: str, n_frames: int, seed: int = 0) -> Trajectory
     T_w_cam0 = G_w_raw @ T_raw
     T_w_cam0[0] = np.eye(4)  # exactly, not up to rounding
 
+    end = min(idx[-1] + int(round(TRACK_MARGIN_S / dt)), t.size - 1) + 1
+    track = MotionTrack(
+        dt=dt, t=t[:end].copy(), heading=heading[:end].copy(), x=xz[:end, 0].copy(),
+        z=xz[:end, 1].copy(), s=s_t[:end].copy(), speed=speed[:end].copy(),
+        tau=tau[:end].copy(), elev_amp=k * amp, elev_lam=lam.copy(), elev_phase=phase.copy(),
+        body=_body_terms(seed, seq_id),
+    )  # fmt: skip
     return Trajectory(
         seq_id=seq_id,
         times=np.arange(n_frames) * FRAME_DT,
@@ -601,6 +670,7 @@ def generate_trajectory(seq_id: str, n_frames: int, seed: int = 0) -> Trajectory
         road_slope=road_slope,
         road_ds=road_ds,
         G_w_raw=G_w_raw,
+        motion=track,
     )
 
 
@@ -612,16 +682,23 @@ def _body_motion(t: np.ndarray, seed: int, seq_id: str) -> tuple[np.ndarray, np.
     same circle on the ground in every frame, and ICP takes "no motion" for a perfect fit.
     Random stream ``(seed, seq, 3)``, so the path itself does not change with it.
     """
+    out = [
+        amp * (BODY_WEIGHTS * np.sin(2 * np.pi * freq * t[:, None] + phase)).sum(-1)
+        for amp, freq, phase in _body_terms(seed, seq_id)
+    ]
+    return out[0], out[1]
+
+
+def _body_terms(seed: int, seq_id: str) -> tuple:
+    """``((amp rad, freq (3,) Hz, phase (3,) rad) of pitch, (...) of roll)`` of
+    ``_body_motion``, drawn from the stream ``(seed, seq, 3)``."""
     rng = np.random.default_rng((seed, int(seq_id), 3))
-    out = []
+    terms = []
     for amp_deg in (rng.uniform(0.25, 0.4), rng.uniform(0.15, 0.25)):
         freq = rng.uniform(0.5, 2.0, 3)
-        w = np.array([0.6, 0.3, 0.1])
         phase = rng.uniform(0, 2 * np.pi, 3)
-        out.append(
-            np.deg2rad(amp_deg) * (w * np.sin(2 * np.pi * freq * t[:, None] + phase)).sum(-1)
-        )
-    return out[0], out[1]
+        terms.append((np.deg2rad(amp_deg), freq, phase))
+    return tuple(terms)
 
 
 def motion_stats(T_w_cam: np.ndarray, dt: float = FRAME_DT) -> dict[str, float]:

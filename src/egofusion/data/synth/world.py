@@ -2,7 +2,8 @@
 
 Last stage of the synthetic world. ``generate_world`` writes KITTI's odometry layout
 (``sequences/NN/{image_2, velodyne, calib.txt, times.txt}``, ``poses/NN.txt``) through the
-writers of data/kitti.py into a temporary sibling folder, writes ``synth_manifest.json`` last
+writers of data/kitti.py, and a 100 Hz IMU in KITTI raw's OXTS format (``sequences/NN/oxts/``,
+imu.py), into a temporary sibling folder, writes ``synth_manifest.json`` last
 and renames the folder into place, so a killed run never looks complete; ``ensure_world``
 reuses a complete world and regenerates anything else. Sequence 03 has no velodyne/, as in
 KITTI.
@@ -37,6 +38,7 @@ from egofusion.data.kitti import (
     write_times,
     write_velodyne,
 )
+from egofusion.data.synth.imu import write_sequence_imu
 from egofusion.data.synth.presets import PRESETS as PRESETS_BY_NAME
 from egofusion.data.synth.presets import SynthPreset, get_preset
 from egofusion.data.synth.render import SequenceRenderer
@@ -66,7 +68,8 @@ MANIFEST = "synth_manifest.json"
 #: Bump when the generated content changes, so cached worlds are regenerated.
 #: 3: sensor models (sensors.py), 600-frame default 09/10, car paint reflectance from colour.
 #: 4: stops and slow traffic (trajectory.py, issue 23 item 2), corner braking at A_MAX.
-SYNTH_VERSION = 4
+#: 5: a 100 Hz IMU in sequences/NN/oxts/ (imu.py, issue 22 item 2); other files unchanged.
+SYNTH_VERSION = 5
 #: Sequences written without velodyne/, like KITTI's 03 (no raw LiDAR released).
 NO_VELODYNE = frozenset({"03"})
 
@@ -396,7 +399,8 @@ def _generate_parallel(
 
 
 def _write_sequence(world: SequenceWorld, root: Path, advance) -> None:
-    """Write one sequence's calib, times, poses, images and (unless 03) scans under ``root``."""
+    """Write one sequence's calib, times, poses, IMU, images and (unless 03) scans under
+    ``root``."""
     seq_dir = root / "sequences" / world.seq_id
     (seq_dir / "image_2").mkdir(parents=True)
     if world.has_velodyne:
@@ -404,6 +408,8 @@ def _write_sequence(world: SequenceWorld, root: Path, advance) -> None:
     write_calib(seq_dir / "calib.txt", world.calib, write_scale=True)
     write_times(seq_dir / "times.txt", world.trajectory.times)
     write_poses(root / "poses" / f"{world.seq_id}.txt", world.trajectory.T_w_cam0)
+    r = world.renderer  # its sensor models and seed are the world's
+    write_sequence_imu(seq_dir, world.trajectory, world.calib.T_cam0_velo, r.noise.imu, r.seed)
     for i in range(len(world.trajectory.times)):
         fr = world.renderer.render(i, lidar=world.has_velodyne)
         write_image(seq_dir / "image_2" / f"{i:06d}.png", fr.image)
