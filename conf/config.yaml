@@ -5,6 +5,8 @@
 defaults:
   - _self_
   - data: synthetic
+  # Training augmentation (conf/augment/): dissertation (ColorJitter 0.2) | none | strong.
+  - augment: dissertation
   - encoder: resnet18
   - fusion: intermediate
   # Temporal context over windows of data.window pairs: none (per pair) | gru | transformer.

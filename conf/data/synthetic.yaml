@@ -42,7 +42,10 @@ raft_weights: null
 # from the checkpoint, so data of any size is fed at the training resolution).
 image_scale: null
 target_size: null
-color_jitter: {brightness: 0.2, contrast: 0.2, saturation: 0.2}
+# Training augmentation: the top-level augment= group (conf/augment/, docs/CONFIGURATION.md).
+augment: ${augment}
+# Deprecated alias of augment.rgb (ColorJitter strengths); null: the augment group's.
+color_jitter: null
 # A sequence without a modality (no velodyne, as KITTI 03): skip it, or error.
 missing_modality: skip
 max_frames_per_sequence: null

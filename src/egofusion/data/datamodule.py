@@ -26,6 +26,7 @@ Test sequences may lack ground truth (KITTI 11-21): they are predicted, not scor
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import replace
 from pathlib import Path
@@ -61,7 +62,8 @@ from egofusion.data.sequence_caches import (
     present_sequences,
 )
 from egofusion.data.splits import VAL_SPLITS, sequence_seed, split_blocks, split_frames
-from egofusion.modalities import get_modality, load_plugins
+from egofusion.modalities import available_modalities, get_modality, load_plugins
+from egofusion.modalities.augmentation import modality_params, resolve_augment
 
 __all__ = ["EgoMotionDataModule", "split_frames", "split_blocks", "VAL_SPLITS", "INPUT_ARGUMENTS"]
 
@@ -101,7 +103,12 @@ class EgoMotionDataModule(L.LightningDataModule):
             before preprocessing; None keeps the recorded size.
         target_size: ``(W, H)`` the crop must have (a checkpoint's ``image_size``): frames of
             any size are resampled to it; wins over ``image_scale``.
-        color_jitter: ColorJitter strengths for training RGB.
+        augment: the training augmentation, an ``augment=`` arm (``conf/augment/``:
+            ``{name, unlisted, <modality>: params | null}``,
+            :mod:`egofusion.modalities.augmentation`); None: the ``dissertation`` arm
+            (ColorJitter 0.2 on RGB). Training split only; validation and test never see it.
+        color_jitter: deprecated alias of ``augment["rgb"]`` (ColorJitter strengths); where it
+            changes the arm's rgb, the arm is recorded as ``custom``.
         window: samples per item (>1: :class:`SequenceWindowDataset`, tensors ``(T, ...)``).
         pair_rgb: add ``"rgb_next"`` (frame t+1) to samples (DeepVO, RGB-only).
         missing_modality: a sequence lacking depth is ``"skip"``-ped (warning) or an ``"error"``.
@@ -143,6 +150,7 @@ class EgoMotionDataModule(L.LightningDataModule):
         image_scale: float | None = None,
         target_size: Sequence[int] | None = None,
         color_jitter: dict[str, float] | None = None,
+        augment: Mapping[str, Any] | None = None,
         window: int = 1,
         pair_rgb: bool = False,
         missing_modality: Literal["skip", "error"] = "skip",
@@ -204,11 +212,16 @@ class EgoMotionDataModule(L.LightningDataModule):
         self.raft_weights = raft_weights
         self.image_scale = None if image_scale is None else float(image_scale)
         self.target_size = None if target_size is None else tuple(int(v) for v in target_size)
-        self.color_jitter = dict(
-            color_jitter
-            if color_jitter is not None
-            else {"brightness": 0.2, "contrast": 0.2, "saturation": 0.2}
-        )
+        if color_jitter is not None:
+            warnings.warn(
+                "data.color_jitter is deprecated: use the augment= group (augment.rgb holds the "
+                "ColorJitter strengths; conf/augment/, docs/CONFIGURATION.md#augmentation)",
+                DeprecationWarning,
+                stacklevel=2,
+            )
+        # The arm in its normal form: what the training split gets, and what is recorded.
+        self.augment = resolve_augment(augment, color_jitter)
+        self.color_jitter = self.augment.get("rgb")
         self.window = window
         # RGB alone carries no motion: the RGB-only arm reads the pair t, t+1 (issue 10); so
         # does any lone image modality that declares a next frame.
@@ -387,10 +400,18 @@ class EgoMotionDataModule(L.LightningDataModule):
             modalities=self.modalities,
             norm_stats=self._norm_stats(),
             augment=augment,
-            color_jitter=self.color_jitter,
+            augmentation_params=self.augmentation_params() if augment else None,
             pair_rgb=self.pair_rgb,
             depth_invalid=self.depth_invalid,
         )
+
+    def augmentation_params(self) -> dict[str, dict[str, Any] | None]:
+        """Every registered modality's augmentation parameters under :attr:`augment` (None:
+        not augmented); plugins included, so they draw as their declarations say."""
+        return {
+            name: modality_params(self.augment, name, get_modality(name).augmentation_params)
+            for name in available_modalities()
+        }
 
     def _wrap(self, ds: FrameDataset, train_like: bool) -> Dataset:
         if self.window == 1:

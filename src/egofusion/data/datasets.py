@@ -17,8 +17,9 @@ Each modality is read, augmented and normalised as its declaration says
 augmentation draw -> ``normalizer``. All statistics come from the training split only
 (:func:`compute_norm_stats` on the training indices). For the dissertation's three (§3.2):
 
-- RGB: ``/255``, then (training only) ColorJitter(brightness, contrast, saturation) on the
-  ``[0, 1]`` tensor, then ImageNet mean/std (``modalities/rgb.py``).
+- RGB: ``/255``, then (training only) the ``augment=`` arm's photometric draw on the
+  ``[0, 1]`` tensor (the dissertation's ColorJitter(brightness, contrast, saturation) by
+  default), then ImageNet mean/std (``modalities/rgb.py``).
 - Flow: min-max per axis, then standardised: one affine map per axis (``modalities/flow.py``).
 - Depth: min-max over valid training pixels, then standardised; ``depth_invalid`` decides where
   no-return pixels land (``modalities/depth.py``).
@@ -38,7 +39,7 @@ from egofusion.constants import DEFAULT_MODALITIES, MODALITIES
 from egofusion.data.cache import CacheEntry
 from egofusion.modalities import available_modalities, get_modality
 from egofusion.modalities.depth import DEPTH_INVALID
-from egofusion.modalities.rgb import DEFAULT_JITTER, IMAGENET_MEAN, IMAGENET_STD
+from egofusion.modalities.rgb import IMAGENET_MEAN, IMAGENET_STD
 
 __all__ = [
     "MODALITIES",
@@ -176,10 +177,12 @@ class FrameDataset(Dataset):
         norm_stats: training-split :class:`NormStats` (required for a modality with statistics,
             such as flow or depth).
         augment: apply the modalities' augmentations (training split only).
-        color_jitter: ``dict(brightness, contrast, saturation)`` of RGB's ColorJitter; default
-            0.2 each (a shorthand for ``augmentation_params["rgb"]``).
-        augmentation_params: modality name -> parameters of its augmentation (default: the
-            declaration's ``augmentation_params``).
+        color_jitter: deprecated shorthand for ``augmentation_params["rgb"]`` (RGB's
+            ColorJitter strengths); wins over it where given.
+        augmentation_params: modality name -> parameters of its augmentation, or None for no
+            augmentation of that modality (the data module passes the ``augment=`` arm's,
+            :func:`egofusion.modalities.augmentation.modality_params`); a modality it leaves out
+            gets its declaration's ``augmentation_params`` (rgb: the dissertation's ColorJitter).
         pair_rgb: also return frame t+1 of an image modality that declares ``next_name``
             (``"rgb_next"``), under the same augmentation draw.
         depth_invalid: ``"affine"`` or ``"zero"``, see ``modalities/depth.py``.
@@ -216,13 +219,16 @@ class FrameDataset(Dataset):
         self.indices: list[Index] = [(str(s), int(t)) for s, t in indices]
         self.norm_stats = norm_stats if norm_stats is not None else NormStats()
         self.augment = augment
-        params = {
+        params: dict[str, dict[str, Any] | None] = {
             name: dict(get_modality(name).augmentation_params) for name in available_modalities()
         }
-        params.update({k: dict(v) for k, v in dict(augmentation_params or {}).items()})
-        params["rgb"] = dict(DEFAULT_JITTER if color_jitter is None else color_jitter)
+        params.update(
+            {k: None if v is None else dict(v) for k, v in dict(augmentation_params or {}).items()}
+        )
+        if color_jitter is not None:
+            params["rgb"] = dict(color_jitter)
         self.augmentation_params = params
-        self.color_jitter = params["rgb"]
+        self.color_jitter = params.get("rgb")
         self.pair_rgb = pair_rgb
         self.depth_invalid = depth_invalid
         for s in sorted({s for s, _ in self.indices}):
@@ -253,15 +259,18 @@ class FrameDataset(Dataset):
 
         Every registered modality with an augmentation draws, served or not, in registry
         order: the torch RNG stream (and so the dropout masks drawn after it) is then the same
-        for every modality subset, as it was when RGB's ColorJitter was the only draw.
+        for every modality subset, as it was when RGB's ColorJitter was the only draw. A
+        modality whose parameters are None (the ``none`` arm, or ``augment.<name>: null``)
+        draws nothing.
         """
         if not self.augment:
             return None
         draws = {}
         for name in available_modalities():
             m = get_modality(name)
-            if m.augmentation is not None:
-                draws[name] = m.augmentation(self.augmentation_params[name])
+            params = self.augmentation_params.get(name, m.augmentation_params)
+            if m.augmentation is not None and params is not None:
+                draws[name] = m.augmentation(params)
         return draws
 
     def __getitem__(self, i: int) -> dict[str, Any]:
@@ -301,7 +310,7 @@ class SequenceWindowDataset(Dataset):
     (so a window never crosses a split or a sequence boundary), starting every ``stride``
     frames of a run. ``cover_end=True`` adds a last window ending at each run's end, so every
     frame is covered (the last two windows may overlap). ``"frame"`` is the first frame; one
-    ColorJitter draw is shared by the whole window.
+    augmentation draw is shared by the whole window.
     """
 
     def __init__(

@@ -7,22 +7,41 @@ mean/std of the min-maxed values, one affine map (``NormStats.depth_affine``).
 ``depth_invalid="affine"`` (default) maps every pixel with it, so "no return" lands at
 ``NormStats.depth_invalid_value``, below every valid return; ``"zero"`` sets no-return pixels
 to 0 after standardising (the mean valid depth, where they cannot be told from returns).
+
+Augmentation (training only, the ``augment=strong`` arm; none by default):
+:func:`depth_augmentation` drops a share of the valid returns and adds range noise, on metres
+before normalisation; a pixel without a return stays without one.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from typing import Any
 
 import numpy as np
 
+from egofusion.modalities.augmentation import (
+    check_keys,
+    check_p,
+    check_range,
+    coin,
+    field_generator,
+    uniform,
+)
 from egofusion.modalities.base import Modality
 from egofusion.modalities.flow import mean_std
 from egofusion.modalities.registry import register_modality
 
-__all__ = ["DEPTH", "DEPTH_INVALID", "fit_depth_stats"]
+__all__ = ["DEPTH", "DEPTH_INVALID", "DEPTH_AUGMENT_KEYS", "fit_depth_stats", "depth_augmentation"]
 
 DEPTH_INVALID = ("affine", "zero")
+#: Keys of :func:`depth_augmentation`: step -> its keys.
+DEPTH_AUGMENT_KEYS: dict[str, tuple[str, ...]] = {
+    "dropout": ("p", "share"),
+    "noise": ("p", "std", "per_metre"),
+}
+#: The nearest a noisy return may come (m): noise never turns a return into "no return" (0).
+_MIN_RANGE = 0.01
 
 
 def fit_depth_stats(rows: np.ndarray, image_size: tuple[int, int]) -> dict[str, Any]:
@@ -60,6 +79,62 @@ def _normalizer(norm_stats: Any, depth_invalid: str = "affine", **options: Any) 
     return normalize
 
 
+def depth_augmentation(params: Mapping[str, Any]) -> Callable[[Any], Any]:
+    """One depth draw (torch RNG), a function of ``(k, 1, h, w)`` metres, 0 = no return.
+
+    ``params`` (the ``augment=`` arm's ``depth``; ``{}`` draws nothing and changes nothing):
+
+    - ``dropout: {p, share}``: with chance ``p``, each valid return is dropped (set to 0, "no
+      return") with probability ``share`` (uniform in its range, one value for the draw): fewer
+      beams, absorbed or specular returns, a sparser sensor than the one trained on.
+    - ``noise: {p, std, per_metre}``: with chance ``p``, Gaussian noise of standard deviation
+      ``std + per_metre * d`` metres on every kept return at depth ``d`` (both uniform in their
+      ranges): ``std`` covers the robustness study's ``depth_noise`` (a constant std along the
+      ray), ``per_metre`` the error that grows with range (beam divergence and mixed edge
+      returns widen the footprint linearly with range). Returns stay at least 1 cm away.
+
+    Pixels without a return are never touched, so dropout and noise invent no return. Masks and
+    noise come from one generator per draw: each frame of a window gets its own field.
+    """
+    check_keys("augment.depth", params, DEPTH_AUGMENT_KEYS)
+    drawn: dict[str, Any] = {}
+    for name, keys in DEPTH_AUGMENT_KEYS.items():
+        node = params.get(name)
+        if node is None:
+            continue
+        where = f"augment.depth.{name}"
+        if not isinstance(node, Mapping):
+            raise ValueError(f"{where}={node!r}: expected a mapping of {list(keys)}")
+        check_keys(where, node, keys)
+        p = check_p(f"{where}.p", node.get("p", 1.0))
+        ranges = [
+            check_range(f"{where}.{k}", node.get(k, [0.0, 0.0]), 0.0, 1.0 if k == "share" else 1e3)
+            for k in keys[1:]
+        ]
+        if p > 0 and coin(p):
+            drawn[name] = [uniform(*r) for r in ranges]
+    if not drawn:
+        return lambda d: d
+    gen = field_generator()
+
+    def apply(d):  # (k, 1, h, w) metres
+        import torch
+
+        valid = d > 0
+        if "dropout" in drawn:
+            (share,) = drawn["dropout"]
+            keep = torch.rand(d.shape, generator=gen) >= share
+            valid = valid & keep
+        if "noise" in drawn:
+            std, per_metre = drawn["noise"]
+            sigma = std + per_metre * d
+            noisy = d + sigma * torch.randn(d.shape, generator=gen, dtype=d.dtype)
+            d = noisy.clamp(min=_MIN_RANGE)
+        return torch.where(valid, d, torch.zeros_like(d))
+
+    return apply
+
+
 DEPTH = register_modality(
     Modality(
         name="depth",
@@ -76,6 +151,7 @@ DEPTH = register_modality(
         fit_stats=fit_depth_stats,
         flat_stats=True,
         normalizer=_normalizer,
+        augmentation=depth_augmentation,
         encoder_family="cnn2d",
         group="flow_depth",
     )

@@ -5,20 +5,38 @@ Farneback or RAFT on the full resampled frames, then cropped). Normalised per ax
 the training split's min/max, then standardised with the mean/std of the min-maxed training
 values; both steps are dataset-wide constants, so the composition is one affine map
 ``a * u + b`` (``NormStats.flow_affine``).
+
+Augmentation (training only, the ``augment=strong`` arm; none by default):
+:func:`flow_augmentation` adds noise to the cached flow. The flow is precomputed once (DIS) from
+the clean frames, so an RGB augmentation does not reach it; recomputing it per sample from the
+augmented pair would cost a DIS run per training sample in the loader's process and would see
+crops where the cache saw full frames (benchmarks/bench_augment.py times it). Flow noise
+stands in for the flow errors degraded images cause.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from typing import Any
 
 import numpy as np
 
+from egofusion.modalities.augmentation import (
+    check_keys,
+    check_p,
+    check_range,
+    coin,
+    field_generator,
+    uniform,
+)
 from egofusion.modalities.base import Modality
 from egofusion.modalities.registry import register_modality
 
-__all__ = ["FLOW", "fit_flow_stats", "mean_std"]
+__all__ = ["FLOW", "FLOW_AUGMENT_KEYS", "fit_flow_stats", "mean_std", "flow_augmentation"]
+
+#: Keys of :func:`flow_augmentation`: step -> its keys.
+FLOW_AUGMENT_KEYS: dict[str, tuple[str, ...]] = {"noise": ("p", "std")}
 
 
 def mean_std(count: float, s: float, ss: float) -> tuple[float, float]:
@@ -55,6 +73,36 @@ def _normalizer(norm_stats: Any, **options: Any) -> Callable[[Any], Any]:
     return lambda f: f * a + b
 
 
+def flow_augmentation(params: Mapping[str, Any]) -> Callable[[Any], Any]:
+    """One flow draw (torch RNG), a function of ``(k, 2, h, w)`` flow in pixels.
+
+    ``params`` (the ``augment=`` arm's ``flow``; ``{}`` draws nothing and changes nothing):
+    ``noise: {p, std}``: with chance ``p``, additive Gaussian noise of standard deviation
+    ``std`` pixels (uniform in its range, one value for the draw), independent per pixel and
+    axis, a new field per pair of a window. No scaling or shifting of the flow as a whole: that
+    would change the motion the target says.
+    """
+    check_keys("augment.flow", params, FLOW_AUGMENT_KEYS)
+    node = params.get("noise")
+    if node is None:
+        return lambda f: f
+    if not isinstance(node, Mapping):
+        raise ValueError(f"augment.flow.noise={node!r}: expected a mapping of [p, std]")
+    check_keys("augment.flow.noise", node, FLOW_AUGMENT_KEYS["noise"])
+    p = check_p("augment.flow.noise.p", node.get("p", 1.0))
+    lo, hi = check_range("augment.flow.noise.std", node.get("std", [0.0, 0.0]), 0.0, 1e3)
+    if p == 0 or not coin(p):
+        return lambda f: f
+    std, gen = uniform(lo, hi), field_generator()
+
+    def apply(f):  # (k, 2, h, w) pixels
+        import torch
+
+        return f + std * torch.randn(f.shape, generator=gen, dtype=f.dtype)
+
+    return apply
+
+
 FLOW = register_modality(
     Modality(
         name="flow",
@@ -68,6 +116,7 @@ FLOW = register_modality(
         fit_stats=fit_flow_stats,
         flat_stats=True,
         normalizer=_normalizer,
+        augmentation=flow_augmentation,
         encoder_family="cnn2d",
         group="flow_depth",
     )

@@ -74,7 +74,7 @@ RESUME_KEYS = (
             "raft_weights",
             "image_scale",
             "target_size",
-            "color_jitter",
+            "augment",  # the augment= arm, resolved (color_jitter folded in): _augmentation
             "missing_modality",
             "max_frames_per_sequence",
             "norm_stats",
@@ -241,7 +241,27 @@ def incompatibilities(
     ``MODEL_KEYS`` (the default): can the weights be loaded? ``RESUME_KEYS``: can ``fit``
     continue the checkpoint's full training state?
     """
+    saved, current = _augmentation(saved), _augmentation(current)
     out = []
     for key in keys:
         out += _differences(key, _strip(_select(saved, key)), _strip(_select(current, key)))
     return out
+
+
+def _augmentation(config: Mapping[str, Any]) -> Mapping[str, Any]:
+    """``config`` with ``data.augment`` in the normal form of the arm the run trained with.
+
+    Checkpoints written before the ``augment=`` group hold ``data.color_jitter`` only (the
+    ``dissertation`` arm at its default); a current config may still set the deprecated
+    ``data.color_jitter``. Both fold into ``data.augment``, so an old checkpoint of the default
+    resumes under ``augment=dissertation`` and is refused under ``augment=strong``.
+    """
+    from egofusion.modalities.augmentation import resolve_augment
+
+    data = config.get("data") if isinstance(config, Mapping) else None
+    if not isinstance(data, Mapping):
+        return config
+    data = dict(data)
+    jitter = data.pop("color_jitter", None)
+    data["augment"] = resolve_augment(data.get("augment"), jitter)
+    return {**config, "data": data}

@@ -1,0 +1,3 @@
+# No training augmentation: no modality draws anything (plugins and imu included).
+name: none
+unlisted: none

@@ -1,0 +1,153 @@
+"""Training augmentation as the ``augment=`` config group sees it: arms, their checks, draws.
+
+An *arm* (``conf/augment/<name>.yaml``: ``dissertation``, ``none``, ``strong``) is a mapping::
+
+    {"name": "strong", "unlisted": "declared",
+     "rgb": {...}, "depth": {...}, "flow": {...}}
+
+``<modality>: {...}`` are the parameters of that modality's ``Modality.augmentation``
+(``rgb.photometric``, ``depth.depth_augmentation``, ``flow.flow_augmentation``, a plugin's own);
+``<modality>: null`` switches it off. A registered modality the arm does not name gets its
+declaration's ``augmentation_params`` (``unlisted: declared``) or no augmentation
+(``unlisted: none``, the ``none`` arm). :func:`resolve_augment` turns an arm (and the deprecated
+``data.color_jitter``) into that normal form; :func:`modality_params` into the per-modality
+parameters the dataset hands to the declarations.
+
+Draws use the torch RNG (``torch.manual_seed`` / Lightning's ``seed_everything``), one draw per
+sample, as RGB's ColorJitter always has. Per-pixel fields (noise, dropout masks) come from a
+private generator seeded by one draw, so a draw costs the global stream a fixed number of
+numbers whatever the image size, and each row (frame t, t+1, every sample of a window) gets its
+own field under the draw's shared strength.
+
+Pure Python at import (torch inside the functions), as the rest of ``modalities/``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+__all__ = [
+    "ARM_KEYS",
+    "UNLISTED",
+    "DISSERTATION_JITTER",
+    "resolve_augment",
+    "modality_params",
+    "uniform",
+    "coin",
+    "check_range",
+    "check_p",
+    "check_keys",
+    "field_generator",
+]
+
+#: Keys of an arm that are not modality names.
+ARM_KEYS = ("name", "unlisted")
+#: What a registered modality the arm does not name gets.
+UNLISTED = ("declared", "none")
+#: The dissertation's ColorJitter (§3.2): the ``dissertation`` arm's rgb and today's default.
+DISSERTATION_JITTER = {"brightness": 0.2, "contrast": 0.2, "saturation": 0.2}
+
+
+def _plain(node: Any) -> Any:
+    """Mappings and sequences as dicts and lists (OmegaConf nodes included), for comparison."""
+    if isinstance(node, Mapping):
+        return {str(k): _plain(v) for k, v in node.items()}
+    if isinstance(node, Sequence) and not isinstance(node, str | bytes):
+        return [_plain(v) for v in node]
+    return node
+
+
+def resolve_augment(
+    augment: Mapping[str, Any] | None, color_jitter: Mapping[str, float] | None = None
+) -> dict[str, Any]:
+    """The normal form of an arm: ``name``, ``unlisted`` and the modalities it names.
+
+    ``augment`` None is the ``dissertation`` arm (checkpoints written before the group existed
+    hold only ``data.color_jitter``). ``color_jitter`` (deprecated ``data.color_jitter``)
+    replaces the arm's rgb parameters; where it changes them the arm is named ``custom``, so a
+    report never groups it with the arm it started from.
+    """
+    arm = _plain(dict(augment)) if augment is not None else None
+    if arm is None:
+        arm = {"name": "dissertation", "unlisted": "declared", "rgb": dict(DISSERTATION_JITTER)}
+    arm.setdefault("name", "custom")
+    arm.setdefault("unlisted", "declared")
+    if arm["unlisted"] not in UNLISTED:
+        raise ValueError(
+            f"augment.unlisted={arm['unlisted']!r}: expected one of {UNLISTED} (what a modality "
+            "the arm does not name gets: its declaration's defaults, or no augmentation)"
+        )
+    for key, value in arm.items():
+        if key not in ARM_KEYS and value is not None and not isinstance(value, Mapping):
+            raise ValueError(
+                f"augment.{key}={value!r}: expected the parameters of modality {key!r}'s "
+                "augmentation as a mapping, or null to switch it off"
+            )
+    if color_jitter is not None:
+        jitter = _plain(dict(color_jitter))
+        if jitter != arm.get("rgb"):
+            arm = {**arm, "rgb": jitter, "name": "custom"}
+    return arm
+
+
+def modality_params(arm: Mapping[str, Any], name: str, declared: Mapping[str, Any]) -> Any:
+    """Parameters of modality ``name``'s augmentation under ``arm`` (normal form), or None for
+    none: the arm's entry, else ``declared`` (the declaration's defaults) or None."""
+    if name in arm:
+        value = arm[name]
+        return None if value is None else dict(value)
+    return dict(declared) if arm.get("unlisted", "declared") == "declared" else None
+
+
+# --------------------------------------------------------------------------- draw helpers
+
+
+def check_keys(where: str, params: Mapping[str, Any], known: Sequence[str]) -> None:
+    """Raise naming ``where`` and the unknown keys of ``params`` (a typo is never ignored)."""
+    bad = sorted(set(params) - set(known))
+    if bad:
+        raise ValueError(f"{where}: unknown key(s) {bad}; expected some of {sorted(known)}")
+
+
+def check_range(where: str, value: Any, lo: float = 0.0, hi: float = float("inf")) -> tuple:
+    """``[a, b]`` with ``lo <= a <= b <= hi`` as a float pair; raises naming ``where``."""
+    try:
+        a, b = (float(v) for v in value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{where}={value!r}: expected a range [low, high]") from None
+    if not lo <= a <= b <= hi:
+        raise ValueError(f"{where}={[a, b]}: expected {lo} <= low <= high <= {hi}")
+    return a, b
+
+
+def check_p(where: str, value: Any) -> float:
+    """A probability in [0, 1]."""
+    p = float(value)
+    if not 0.0 <= p <= 1.0:
+        raise ValueError(f"{where}={value!r}: expected a probability in [0, 1]")
+    return p
+
+
+def uniform(lo: float, hi: float) -> float:
+    """One number uniform in ``[lo, hi]`` from the torch RNG (one draw even where lo == hi)."""
+    import torch
+
+    return float(torch.empty(1).uniform_(lo, hi))
+
+
+def coin(p: float) -> bool:
+    """True with probability ``p`` (one torch RNG draw)."""
+    import torch
+
+    return bool(torch.rand(1) < p)
+
+
+def field_generator() -> Any:
+    """A CPU generator seeded by one draw of the torch RNG: per-pixel fields (noise, masks)
+    cost the global stream one number whatever the size of the image."""
+    import torch
+
+    gen = torch.Generator()
+    gen.manual_seed(int(torch.randint(0, 2**62, (1,))))
+    return gen
