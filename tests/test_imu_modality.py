@@ -441,3 +441,64 @@ def test_every_stage_trains_with_the_imu(fusion, modalities, imu_datamodules, im
     assert not unchanged, unchanged[:8]
     imu_params = [n for n in after if "imu" in n]
     assert imu_params, sorted(after)[:10]
+
+
+# --------------------------------------------------------------------------------------------
+# egofusion-export: an imu model, and any model of windows, is refused before any work
+# --------------------------------------------------------------------------------------------
+def test_export_refusal_names_the_imu_modality_and_windows():
+    from egofusion.export.meta import NotExportable, check_exportable, export_refusal
+
+    ok = {"data": {"modalities": ["rgb", "flow", "depth"], "window": 1},
+          "fusion": {"_target_": "egofusion.models.fusion.IntermediateFusion"}}  # fmt: skip
+    assert export_refusal(ok) is None
+    imu = {**ok, "data": {**ok["data"], "modalities": ["rgb", "flow", "depth", "imu"]}}
+    why = export_refusal(imu)
+    assert "the imu modality is not exportable yet" in why
+    assert "data.modalities=[rgb,flow,depth]" in why
+    deepvo = {"data": {"modalities": ["rgb"], "window": 5},
+              "fusion": {"_target_": "egofusion.models.deepvo.DeepVO", "window": 5}}  # fmt: skip
+    assert "DeepVO reads windows of window=5" in export_refusal(deepvo)
+    temporal = {**ok, "fusion": {"_target_": "my.Temporal", "window": 3}}
+    assert "window=3" in export_refusal(temporal)
+    with pytest.raises(NotExportable, match="run.ckpt: the imu modality"):
+        check_exportable(imu, where="run.ckpt")
+
+
+@pytest.mark.e2e
+def test_egofusion_export_refuses_an_imu_checkpoint_before_building_it(
+    imu_datamodules, imu_cache_dir, compose_module, tmp_path, monkeypatch
+):
+    import egofusion.export.cli as cli
+    from egofusion.pipeline import build_module
+
+    torch.set_num_threads(1)
+    dm = imu_datamodules(ALL_FOUR)
+    cfg = compose_module(
+        [*_tiny_data(imu_cache_dir), "fusion=intermediate", "data.modalities=[rgb,flow,depth,imu]"],
+        output_dir=tmp_path,
+    )
+    trainer = _fit_two_batches(build_module(cfg), dm)
+    ckpt = tmp_path / "imu.ckpt"
+    trainer.save_checkpoint(ckpt)
+
+    def no_work(*args, **kwargs):
+        raise AssertionError("the export built the network or the data of a refused model")
+
+    monkeypatch.setattr(cli, "build_network", no_work)
+    monkeypatch.setattr(cli, "load_datamodule", no_work)
+    for command in ([], ["accuracy"]):
+        with pytest.raises(SystemExit, match=r"imu\.ckpt: the imu modality is not exportable"):
+            cli.main([*command, f"ckpt_path={ckpt}", "format=onnx"])
+    assert not list(tmp_path.glob("imu*.onnx")) and not list(tmp_path.glob("*.json"))
+
+    # The same checkpoint made to read windows of 3 pairs (a temporal model) without the imu.
+    raw = torch.load(ckpt, map_location="cpu", weights_only=False)
+    config = raw["egofusion"]["config"]  # training/checkpoint.py: checkpoint_config
+    config["data"]["modalities"] = ["rgb", "flow", "depth"]
+    config["data"]["window"] = 3
+    raw["egofusion"]["inputs"]["modalities"] = ["rgb", "flow", "depth"]
+    windowed = tmp_path / "windowed.ckpt"
+    torch.save(raw, windowed)
+    with pytest.raises(SystemExit, match=r"windowed\.ckpt: .*window=3 frame pairs"):
+        cli.main([f"ckpt_path={windowed}"])

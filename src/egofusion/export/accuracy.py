@@ -161,7 +161,7 @@ def accuracy_study(
     from egofusion.data.kitti import open_sequence
     from egofusion.export.cli import build_network, load_datamodule
     from egofusion.export.export import build_deploy_model, export_onnx
-    from egofusion.export.meta import read_checkpoint
+    from egofusion.export.meta import check_exportable, read_checkpoint
     from egofusion.export.quantize import cache_feeds, calibration_indices, quantize_int8
     from egofusion.export.runner import FramePreprocessor, relative_error
     from egofusion.geometry import integrate_targets
@@ -170,6 +170,7 @@ def accuracy_study(
     work = Path(work)
     work.mkdir(parents=True, exist_ok=True)
     ck = read_checkpoint(ckpt_path)
+    check_exportable(ck.config, ck.meta, where=str(ck.path))
     net = build_network(ck.config)
     net.load_state_dict(ck.network_state)
     net.eval()

@@ -77,6 +77,16 @@ def build_network(config: dict[str, Any]):
     return hydra.utils.instantiate(fusion, _convert_="all")
 
 
+def refuse_unexportable(ckpt: Any) -> None:
+    """Stop (SystemExit, naming the reason) before any work on a model export cannot handle:
+    a modality the runner cannot compute (imu) or windows of several pairs."""
+    from egofusion.export.meta import export_refusal
+
+    why = export_refusal(ckpt.config, ckpt.meta)
+    if why is not None:
+        raise SystemExit(f"egofusion-export: {ckpt.path}: {why}")
+
+
 def load_datamodule(config: dict[str, Any], args: dict[str, str]):
     """The checkpoint's data module, set up (caches built or reused), for stats and calibration."""
     import hydra
@@ -97,6 +107,7 @@ def export_checkpoint(args: dict[str, str]) -> dict[str, Any]:
     if fmt not in FORMATS:
         raise SystemExit(f"egofusion-export: format={fmt!r}; expected one of {FORMATS}")
     ckpt = read_checkpoint(args["ckpt_path"])
+    refuse_unexportable(ckpt)
     network = build_network(ckpt.config)
     network.load_state_dict(ckpt.network_state)
     network.eval()
@@ -159,7 +170,10 @@ def check_accuracy(args: dict[str, str]) -> dict[str, Any]:
 
     if "ckpt_path" not in args:
         raise SystemExit(f"egofusion-export accuracy: ckpt_path= is required\n{USAGE}")
+    from egofusion.export.meta import read_checkpoint
+
     ckpt = Path(args["ckpt_path"])
+    refuse_unexportable(read_checkpoint(ckpt))
     out = Path(args.get("out", ckpt.with_suffix(".accuracy.json")))
     overrides = {k: v for k, v in args.items() if k.startswith("data.")}
     with tempfile.TemporaryDirectory(prefix="egofusion-accuracy-") as work:

@@ -35,7 +35,13 @@ from torch import Tensor, nn
 
 from egofusion.atomic import atomic_write, atomic_write_text
 from egofusion.data.datasets import IMAGENET_MEAN, IMAGENET_STD
-from egofusion.export.meta import META_KEY, CheckpointFormatError, EngineMeta
+from egofusion.export.meta import (
+    EXPORTABLE_MODALITIES,
+    META_KEY,
+    CheckpointFormatError,
+    EngineMeta,
+    NotExportable,
+)
 
 __all__ = [
     "FORMATS",
@@ -81,6 +87,17 @@ class DeployModel(nn.Module):
             raise NotImplementedError(
                 f"export supports frame-pair models only; this one reads windows of "
                 f"window={meta.window} pairs (DeepVO's recurrent model)"
+            )
+        other = [m for m in meta.modalities if m not in EXPORTABLE_MODALITIES]
+        if other:
+            raise NotExportable(
+                f"the {', '.join(other)} modality is not exportable yet; an exported graph "
+                f"takes {list(EXPORTABLE_MODALITIES)} (egofusion/export/meta.py: export_refusal)"
+            )
+        if int(getattr(network, "window", 1)) > 1:
+            raise NotImplementedError(
+                f"export supports frame-pair models only; {type(network).__name__} reads "
+                f"windows of window={network.window} pairs"
             )
         self.network = network.eval()
         self.modalities = tuple(meta.feed_names)

@@ -31,6 +31,10 @@ __all__ = [
     "EngineMeta",
     "Checkpoint",
     "CheckpointFormatError",
+    "NotExportable",
+    "EXPORTABLE_MODALITIES",
+    "export_refusal",
+    "check_exportable",
     "read_checkpoint",
     "meta_from_parts",
 ]
@@ -44,6 +48,63 @@ PathLike = str | os.PathLike
 
 class CheckpointFormatError(ValueError):
     """A checkpoint or exported file lacks what the export needs; the message says what."""
+
+
+class NotExportable(CheckpointFormatError):
+    """The checkpoint's model is of a kind the export does not handle (yet); the message says
+    which input or setting, and what can be exported instead."""
+
+
+#: The inputs a deployed model can be fed: what the runner (runner.py) computes from raw frames.
+EXPORTABLE_MODALITIES = ("rgb", "flow", "depth")
+
+
+def _window(node: Any) -> int:
+    try:
+        return int((node or {}).get("window", 1) or 1)
+    except (AttributeError, TypeError, ValueError):
+        return 1
+
+
+def export_refusal(config: dict[str, Any], meta: EngineMeta | None = None) -> str | None:
+    """Why the model of a run ``config`` (and its checkpoint ``meta``) cannot be exported, or
+    None. Read from the config alone, so the export refuses before it builds anything.
+
+    Refused: a modality the runner cannot compute from raw frames (the imu: its windows come
+    from oxts/, which neither the exported graph's inputs nor the runner serve yet), and any
+    model that reads windows of more than one frame pair (``window > 1``: DeepVO and the
+    temporal models; the exported graph maps one pair to one pose).
+    """
+    data = dict(config.get("data") or {})
+    fusion = dict(config.get("fusion") or {})
+    modalities = [str(m) for m in (meta.modalities if meta else data.get("modalities") or ())]
+    other = [m for m in modalities if m not in EXPORTABLE_MODALITIES]
+    if other:
+        kinds = ", ".join(f"the {m} modality" for m in other)
+        return (
+            f"{kinds} is not exportable yet: an exported graph takes {list(EXPORTABLE_MODALITIES)}"
+            f", the inputs egofusion-export run computes from raw frames, and this model reads "
+            f"{modalities}. Export a model trained without it, e.g. data.modalities="
+            f"[{','.join(m for m in modalities if m in EXPORTABLE_MODALITIES) or 'rgb,flow,depth'}]"
+        )
+    window = max(_window(data), _window(fusion), meta.window if meta else 1)
+    if window > 1:
+        model = str(fusion.get("_target_", "the model")).rsplit(".", 1)[-1]
+        return (
+            f"{model} reads windows of window={window} frame pairs, and export supports "
+            "frame-pair models only (window=1: fusion=early, intermediate or late); temporal "
+            "models and DeepVO are not exportable yet"
+        )
+    return None
+
+
+def check_exportable(
+    config: dict[str, Any], meta: EngineMeta | None = None, where: str = ""
+) -> None:
+    """Raise :class:`NotExportable` with :func:`export_refusal`'s reason, if any."""
+    why = export_refusal(config, meta)
+    if why is not None:
+        raise NotExportable(f"{where}: {why}" if where else why)
 
 
 @dataclass(frozen=True)
