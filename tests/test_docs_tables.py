@@ -1,0 +1,139 @@
+"""The README's and docs/' figures match the committed files in docs/results (issue 26 item 3).
+
+``python -m egofusion.report.docs_tables --write`` rewrites the generated blocks; these tests
+run its check mode on the repository, and on a copy of the pages and results where a figure,
+a study folder or a provenance block was changed.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import pytest
+
+from egofusion.report import docs_tables
+from egofusion.report.docs_tables import README, REPO, STUDIES_MD, check, write
+
+
+def _problems(root: Path) -> str:
+    return "\n".join(str(p) for p in check(root))
+
+
+def test_pages_match_the_committed_results():
+    problems = check(REPO)
+    assert not problems, (
+        "pages out of date with docs/results (run `python -m egofusion.report.docs_tables "
+        "--write`):\n" + "\n".join(str(p) for p in problems)
+    )
+
+
+@pytest.fixture
+def copy(tmp_path: Path) -> Path:
+    """README.md and docs/ (pages and results) in a temporary repository."""
+    shutil.copy(REPO / "README.md", tmp_path / "README.md")
+    shutil.copytree(REPO / "docs", tmp_path / "docs")
+    assert check(tmp_path) == []
+    return tmp_path
+
+
+def test_a_changed_figure_names_page_block_and_line(copy: Path):
+    page = copy / README
+    text = page.read_text(encoding="utf-8")
+    assert "| 0.155 ± 0.008 | 17.5 ± 3.5 |" in text
+    page.write_text(
+        text.replace("| 0.155 ± 0.008 | 17.5 ± 3.5 |", "| 0.150 ± 0.008 | 17.5 ± 3.5 |", 1)
+    )
+    problems = check(copy)
+    assert len(problems) == 1, _problems(copy)
+    p = problems[0]
+    assert (p.page, p.block) == (README, "results-at-a-glance")
+    assert p.line == 3  # header, rule, then the default configuration's row
+    assert "0.150 ± 0.008" in p.found and "0.155 ± 0.008" in p.expected
+    assert "README.md" in str(p) and "--write" in str(p)
+    write(copy)
+    assert check(copy) == []
+
+
+def test_a_changed_result_file_makes_the_page_stale(copy: Path):
+    csv = copy / "docs/results/precision/report.csv"
+    csv.write_text(csv.read_text().replace("0.1437", "0.2437", 1))  # bf16-mixed test RPE
+    problems = check(copy)
+    assert [(p.page, p.block) for p in problems] == [(README, "results-at-a-glance")]
+    write(copy)
+    assert "0.244 ± 0.010" in (copy / README).read_text(encoding="utf-8")
+
+
+def test_a_missing_study_is_skipped_and_a_new_one_picked_up(copy: Path):
+    shutil.rmtree(copy / "docs/results/precision")
+    shutil.copytree(copy / "docs/results/batch_size", copy / "docs/results/augmentation")
+    write(copy)
+    readme = (copy / README).read_text(encoding="utf-8")
+    assert "[precision](docs/results/precision/report.md)" not in readme
+    assert "| augmentation | 8 / 12 / 16 |" in readme
+    assert "`docs/results/augmentation/report.csv`" in readme
+    studies = (copy / STUDIES_MD).read_text(encoding="utf-8")
+    assert "`docs/results/precision/report.md` is not published yet" in studies
+    # The new folder needs a section in STUDIES.md; the check says so, and nothing else.
+    problems = check(copy)
+    assert [(p.page, p.block, p.line) for p in problems] == [(STUDIES_MD, "study:augmentation", 0)]
+    assert "docs/results/augmentation/ is published" in str(problems[0])
+    text = (copy / STUDIES_MD).read_text(encoding="utf-8")
+    marker = "<!-- generated: study:augmentation -->\n<!-- end generated -->\n"
+    (copy / STUDIES_MD).write_text(text + "\n## Published: augmentation\n\n" + marker)
+    write(copy)
+    assert check(copy) == []
+
+
+def test_provenance_block_is_named(copy: Path):
+    block = {
+        "commit": "0123456789abcdef",
+        "dirty": False,
+        "machine": {"cpu_model": "Test CPU 9000", "cpu_cores": 8},
+    }
+    record = {"report": block, "runs": {"optimizer=adamw,seed=1": block}}
+    (copy / "docs/results/optimizer/provenance.json").write_text(json.dumps(record))
+    assert [p.block for p in check(copy)] == ["results-at-a-glance", "study:optimizer"]
+    write(copy)
+    line = "optimizer: runs at commit 0123456 on Test CPU 9000, 8 cores"
+    assert line in (copy / README).read_text(encoding="utf-8")
+    assert "runs at commit 0123456 on Test CPU 9000" in (copy / STUDIES_MD).read_text("utf-8")
+
+
+def test_a_prose_figure_that_no_longer_matches_its_file(copy: Path):
+    page = copy / "docs/PERFORMANCE.md"
+    page.write_text(page.read_text(encoding="utf-8").replace("63x slower", "36x slower"))
+    problems = check(copy)
+    assert [(p.page.name, p.block) for p in problems] == [("PERFORMANCE.md", "quote")]
+    assert "63x slower" in str(problems[0]) and "notes.bf16_note" in str(problems[0])
+
+
+def test_a_removed_block_is_reported(copy: Path):
+    page = copy / "docs/EVALUATION.md"
+    text = page.read_text(encoding="utf-8")
+    start = text.index("<!-- generated: robustness -->")
+    end = text.index("<!-- end generated -->", start) + len("<!-- end generated -->")
+    page.write_text(text[:start] + text[end:])
+    problems = check(copy)
+    assert any(p.block == "robustness" and p.line == 0 for p in problems), _problems(copy)
+
+
+def test_bench_tables_name_cpu_commit_and_date():
+    text = docs_tables.bench_by_cpu(REPO, docs_tables.PERFORMANCE)
+    bench = sorted((REPO / "docs/results/bench").glob("*.json"))
+    for path in bench:
+        data = json.loads(path.read_text())
+        prov = data.get("provenance")
+        if prov is None or data.get("benchmark") == "bench_train_step":
+            continue
+        row = next(
+            line for line in text.splitlines() if f"({path.name})" in line or path.name in line
+        )
+        assert f"({prov['commit'][:7]}, {prov['end'][:10]})" in row
+        assert f"**{prov['machine']['cpu_model']}" in text
+    # A figure in a row is the file's value.
+    quick = json.loads(
+        (REPO / "docs/results/bench/quick_amd-epyc-avx2_2026-12-17.json").read_text()
+    )
+    assert f"{quick['lightning_over_plain']:.3f}" in text
