@@ -1,0 +1,303 @@
+"""The synthetic world's IMU (synth/imu.py): files, agreement with the poses, and noise.
+
+The dead-reckoning checks integrate the IMU as read back from its files (``read_imu``) from the
+ground-truth first pose (poses/NN.txt through calib.txt's Tr and calib_imu_to_velo.txt) and the
+first record's own velocity and attitude fields, and compare with every frame's pose. Tolerances
+are about three times what was measured (docs/DATA.md, "IMU"): the perfect IMU of the default
+preset's sequence 10 (600 frames, 59.9 s, a stop at a light) drifts 0.9 mm in 10 s and 3-4 cm in
+60 s, and its attitude stays within 0.001 deg.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from egofusion.data.kitti import (
+    read_calib,
+    read_poses,
+    read_times,
+    write_calib,
+    write_poses,
+    write_times,
+)
+from egofusion.data.kitti_imu import IMU_FILES, OXTS_FIELDS, has_imu, read_imu
+from egofusion.data.synth import PRESETS, SENSOR_NOISE, generate_world
+from egofusion.data.synth.imu import (
+    GRAVITY,
+    T_VELO_IMU,
+    imu_measurements,
+    imu_truth,
+    oxts_fields,
+    strapdown,
+    write_sequence_imu,
+)
+from egofusion.data.synth.rig import T_CAM0_VELO, calibration_for
+from egofusion.data.synth.sensors import ImuNoise, with_overrides
+from egofusion.data.synth.trajectory import generate_trajectory
+
+F = {name: i for i, name in enumerate(OXTS_FIELDS)}
+SEQ, N_FRAMES = "10", PRESETS["default"].n_frames("10")  # 600 frames, 59.9 s
+
+
+def _rot(axis: int, a: float) -> np.ndarray:
+    c, s = np.cos(a), np.sin(a)
+    i, j = [(1, 2), (2, 0), (0, 1)][axis]
+    R = np.eye(3)
+    R[i, i], R[j, j], R[i, j], R[j, i] = c, c, -s, s
+    return R
+
+
+def _vee_skew(E: np.ndarray) -> np.ndarray:
+    """Small rotation vectors ``(K, 3)`` of ``E (K, 3, 3)`` from their skew part (robust to
+    the 1e-7 non-orthonormality of KITTI's Tr, which a trace-based angle magnifies to 1e-4)."""
+    return 0.5 * np.stack(
+        [E[:, 2, 1] - E[:, 1, 2], E[:, 0, 2] - E[:, 2, 0], E[:, 1, 0] - E[:, 0, 1]], -1
+    )
+
+
+@pytest.fixture(scope="module")
+def traj():
+    return generate_trajectory(SEQ, N_FRAMES, 0)
+
+
+@pytest.fixture(scope="module")
+def truth(traj):
+    return imu_truth(traj, T_CAM0_VELO)
+
+
+@pytest.fixture(scope="module")
+def seq_files(traj, tmp_path_factory):
+    """A sequence folder with calib.txt, times.txt, poses and the perfect IMU (no images)."""
+    root = tmp_path_factory.mktemp("imu")
+    seq_dir = root / "sequences" / SEQ
+    seq_dir.mkdir(parents=True)
+    calib = calibration_for(SEQ, 0.125)
+    write_calib(seq_dir / "calib.txt", calib, write_scale=True)
+    write_times(seq_dir / "times.txt", traj.times)
+    write_poses(root / "poses" / f"{SEQ}.txt", traj.T_w_cam0)
+    write_sequence_imu(seq_dir, traj, calib.T_cam0_velo, None, 0)
+    return root, seq_dir
+
+
+def dead_reckon_from_files(root, seq_dir, accel=None, gyro=None):
+    """Integrate the IMU of ``seq_dir`` (or ``accel``/``gyro`` in its place) from the poses'
+    first pose; returns the IMU poses at the frames and the ground truth ``(N, 4, 4)`` each."""
+    rec = read_imu(seq_dir)
+    calib = read_calib(seq_dir / "calib.txt")
+    T_gt = read_poses(root / "poses" / f"{seq_dir.name}.txt") @ calib.T_cam0_velo @ rec.T_velo_imu
+    f0 = rec.fields[0]
+    # The first record's attitude (devkit: R = Rz(yaw) Ry(pitch) Rx(roll), IMU -> east-north-up)
+    # against the first pose gives the east-north-up axes, hence gravity, in the poses' world.
+    R_enu_imu = _rot(2, f0[F["yaw"]]) @ _rot(1, f0[F["pitch"]]) @ _rot(0, f0[F["roll"]])
+    R_w_enu = T_gt[0, :3, :3] @ R_enu_imu.T
+    v0 = R_w_enu @ [f0[F["ve"]], f0[F["vn"]], f0[F["vu"]]]
+    T, _ = strapdown(
+        rec.times,
+        rec.accel if accel is None else accel,
+        rec.gyro if gyro is None else gyro,
+        T_gt[0],
+        v0,
+        R_w_enu @ [0.0, 0.0, -GRAVITY],
+    )
+    frames = np.searchsorted(rec.times, read_times(seq_dir / "times.txt") - 1e-9)
+    return T[frames], T_gt
+
+
+# ----------------------------------------------------------------------------- files
+
+
+def test_layout_of_a_generated_world(tmp_path):
+    """Every sequence, 03 too, has oxts/ with KITTI raw's 30 fields at 100 Hz on times.txt's
+    clock, from at or before the first frame to at or after the last; the world's version
+    changed, the other files did not (tests/test_synth.py's determinism, the byte check in the
+    docs)."""
+    p = replace(PRESETS["tiny"], name="imu", sequences=("03", "04"), frames={"03": 2, "04": 2})
+    world = generate_world(tmp_path / "w", p, 0, progress=False)
+    for seq in p.sequences:
+        d = world / "sequences" / seq
+        assert has_imu(d) and sorted(f.name for f in (d / "oxts").iterdir()) == sorted(IMU_FILES)
+        rec = read_imu(d)
+        times = read_times(d / "times.txt")
+        assert rec.fields.shape == (len(rec.times), 30)
+        assert rec.times[0] <= times[0] and rec.times[-1] >= times[-1] - 1e-9
+        assert rec.rate_hz == pytest.approx(100.0, rel=1e-6)
+        np.testing.assert_allclose(np.diff(rec.times), 0.01, atol=1e-9)
+        np.testing.assert_allclose(rec.T_velo_imu, T_VELO_IMU, atol=1e-9)
+        # Level-ish road, moving car: the accelerometer reads about +g on z.
+        assert abs(rec.accel[:, 2].mean() - GRAVITY) < 0.5
+        status = rec.fields[:, F["pos_accuracy"] :]
+        assert np.all(status == status[0])
+        assert rec.fields[0, F["lat"]] == pytest.approx(49.0) and rec.fields[0, F["lon"]] == (
+            pytest.approx(8.4)
+        )
+
+
+def test_file_round_trip(traj, truth, seq_files):
+    """What read_imu gets back is what was synthesised, to the file's 10 significant digits."""
+    _, seq_dir = seq_files
+    rec = read_imu(seq_dir)
+    np.testing.assert_allclose(rec.times, truth.times, atol=1e-9)
+    np.testing.assert_allclose(rec.accel, truth.accel, rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(rec.gyro, truth.gyro, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(rec.fields, oxts_fields(truth, truth.accel, truth.gyro), rtol=1e-9)
+
+
+def test_fields_are_consistent(truth):
+    """af/al/au and wf/wl/wu are ax..az and wx..wz turned level (same norms); vf/vl/vu and vn/ve
+    are one velocity; the devkit's Mercator projection of lat/lon gives back the path."""
+    fld = oxts_fields(truth, truth.accel, truth.gyro)
+    col = {name: fld[:, i] for name, i in F.items()}
+
+    def norm(*names):
+        return np.linalg.norm(np.stack([col[n] for n in names], -1), axis=1)
+
+    np.testing.assert_allclose(norm("af", "al", "au"), norm("ax", "ay", "az"), rtol=1e-9)
+    np.testing.assert_allclose(norm("wf", "wl", "wu"), norm("wx", "wy", "wz"), atol=1e-12)
+    np.testing.assert_allclose(norm("vf", "vl", "vu"), norm("vn", "ve", "vu"), atol=1e-9)
+    np.testing.assert_allclose(norm("vn", "ve", "vu"), np.linalg.norm(truth.v_w, axis=1))
+    # KITTI devkit convertOxtsToPose: t = latlonToMercator(lat, lon, cos(lat0)) - t0.
+    er, scale = 6378137.0, np.cos(np.deg2rad(col["lat"][0]))
+    mx = scale * col["lon"] * np.pi * er / 180.0
+    my = scale * er * np.log(np.tan((90.0 + col["lat"]) * np.pi / 360.0))
+    t = np.stack([mx - mx[0], my - my[0], col["alt"] - col["alt"][0]], -1)
+    travelled = np.linalg.norm(truth.T_w_imu[:, :3, 3] - truth.T_w_imu[0, :3, 3], axis=1)
+    np.testing.assert_allclose(np.linalg.norm(t, axis=1), travelled, atol=1e-6)
+    # Heading: yaw turns as the gyro's up axis says (both counter-clockwise positive).
+    dyaw = np.unwrap(col["yaw"])[-1] - col["yaw"][0]
+    assert dyaw == pytest.approx(np.trapezoid(col["wu"], truth.times), abs=2e-3)
+
+
+def test_imu_agrees_with_the_poses_at_every_frame(traj, truth):
+    """At frame times the IMU's pose is the frame's (the spline passes through the grid)."""
+    T_gt = traj.T_w_cam0 @ T_CAM0_VELO @ T_VELO_IMU
+    at = truth.T_w_imu[np.round(traj.times * 100).astype(int)]
+    np.testing.assert_allclose(at[:, :3, 3], T_gt[:, :3, 3], atol=1e-9)
+    assert np.abs(np.linalg.norm(_vee_skew(np.swapaxes(at, 1, 2)[:, :3, :3] @ T_gt[:, :3, :3]),
+                                 axis=1)).max() < 1e-9  # fmt: skip
+
+
+def test_a_standing_car_reads_gravity_only(traj, truth):
+    """Sequence 10 stops at a light: there the gyro reads 0 and the accelerometer |g|."""
+    v = np.interp(truth.times, traj.motion.t, traj.motion.speed)
+    still = v < 1e-9
+    inner = still & np.roll(still, 10) & np.roll(still, -10)  # 0.1 s inside the stop
+    assert inner.sum() >= 50
+    assert np.abs(truth.gyro[inner]).max() < 1e-9
+    assert np.abs(np.linalg.norm(truth.accel[inner], axis=1) - GRAVITY).max() < 1e-6
+
+
+# ----------------------------------------------------------------------------- dead reckoning
+
+
+def test_perfect_imu_dead_reckons_the_poses(seq_files):
+    """Tolerances (3x the measured 0.9 mm / 3-4 cm / 0.001 deg): position within 3 mm over the
+    first 10 s and 0.12 m over the 59.9 s; attitude within 0.003 deg throughout."""
+    T, T_gt = dead_reckon_from_files(*seq_files)
+    pos = np.linalg.norm(T[:, :3, 3] - T_gt[:, :3, 3], axis=1)
+    rot = np.rad2deg(
+        np.linalg.norm(_vee_skew(np.swapaxes(T_gt[:, :3, :3], 1, 2) @ T[:, :3, :3]), axis=1)
+    )
+    assert pos[:101].max() < 3e-3, f"position error {pos[:101].max():.4f} m in the first 10 s"
+    assert pos.max() < 0.12, f"position error {pos.max():.3f} m over {len(pos) / 10:.0f} s"
+    assert rot.max() < 3e-3, f"attitude error {rot.max():.5f} deg"
+    # Not vacuous: the car went somewhere and turned.
+    assert np.linalg.norm(T_gt[-1, :3, 3] - T_gt[0, :3, 3]) > 100.0
+
+
+def test_noise_none_is_perfect_and_kitti_is_not(truth):
+    assert SENSOR_NOISE["none"].imu is None and SENSOR_NOISE["kitti"].imu == ImuNoise()
+    a, g = imu_measurements(truth, SENSOR_NOISE["none"].imu, 0, SEQ)
+    np.testing.assert_array_equal(a, truth.accel)
+    np.testing.assert_array_equal(g, truth.gyro)
+    a1, g1 = imu_measurements(truth, ImuNoise(), 0, SEQ)
+    a2, g2 = imu_measurements(truth, ImuNoise(), 0, SEQ)
+    np.testing.assert_array_equal(a1, a2)  # deterministic in (seed, sequence)
+    assert not np.array_equal(a1, imu_measurements(truth, ImuNoise(), 1, SEQ)[0])
+    assert not np.array_equal(a1, truth.accel) and not np.array_equal(g1, truth.gyro)
+    quiet = with_overrides(SENSOR_NOISE["kitti"], imu={"accel_white": 0.0})
+    assert quiet.imu.accel_white == 0.0 and quiet.imu.gyro_white == ImuNoise().gyro_white
+    assert with_overrides(SENSOR_NOISE["kitti"], camera={"read_noise_e": 0.0}).imu == ImuNoise()
+
+
+def test_white_noise_is_a_continuous_density(truth):
+    """The table's white-noise figures are densities (GTSAM's convention): a 100 Hz sample's
+    sigma is density / sqrt(0.01 s), ten times the figure. Differences of consecutive errors
+    cancel the slow bias terms: their spread is sqrt(2) sigma (within 5 %, 18k draws)."""
+    noise = ImuNoise()
+    a, g = imu_measurements(truth, noise, 3, SEQ)
+    dt = 0.01
+    for meas, true, q in ((a, truth.accel, noise.accel_white), (g, truth.gyro, noise.gyro_white)):
+        err = meas - true
+        # The scale factor's share (0.1 % of the signal) changes slowly too; differences of it
+        # are far below the white noise.
+        sigma = np.diff(err, axis=0).std() / np.sqrt(2.0)
+        assert sigma == pytest.approx(q / np.sqrt(dt), rel=0.05)
+
+
+def _heading_errors(truth, noise: ImuNoise, seeds, span_s: float) -> np.ndarray:
+    """Heading error (rad, about the world's up) after ``span_s`` of gyro-only dead reckoning
+    (perfect accelerometer), one per seed."""
+    k = int(round(span_s * 100)) + 1
+    times, up = truth.times[:k], -truth.g_w / GRAVITY
+    out = []
+    for seed in seeds:
+        _, gyro = imu_measurements(truth, noise, seed, SEQ)
+        T, _ = strapdown(times, truth.accel[:k], gyro[:k], truth.T_w_imu[0], truth.v_w[0],
+                         truth.g_w)  # fmt: skip
+        R_true = truth.T_w_imu[k - 1, :3, :3]
+        phi = R_true @ _vee_skew((R_true.T @ T[-1, :3, :3])[None])[0]
+        out.append(float(phi @ up))
+    return np.array(out)
+
+
+@pytest.mark.parametrize("term", ["bias", "white", "walk", "scale", "all"])
+def test_gyro_heading_drift_matches_the_noise_figures(truth, term):
+    """Heading drift of the noisy gyro over 30 s, RMS over 12 seeds, against what its figures
+    predict: a constant bias b gives b t, white noise of density q a walk q sqrt(t), a bias walk
+    of density q_b q_b sqrt(t^3 / 3), a scale factor s the share s of the heading turned; all
+    together the root sum of squares. Each within a factor of 2: the RMS of 12 normal draws
+    falls below sigma / 2 with probability 0.004 and above 2 sigma with 3e-6 (chi-square, 12
+    degrees of freedom); measured ratios 0.9-1.4."""
+    zero = ImuNoise(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    full = ImuNoise()
+    t = 30.0
+    turned = float(np.trapezoid((truth.gyro @ (truth.T_w_imu[0, :3, :3].T @ -truth.g_w) / GRAVITY)
+                                [: int(t * 100) + 1], truth.times[: int(t * 100) + 1]))  # fmt: skip
+    parts = {
+        "bias": (replace(zero, gyro_bias=full.gyro_bias), full.gyro_bias * t),
+        "white": (replace(zero, gyro_white=full.gyro_white), full.gyro_white * np.sqrt(t)),
+        "walk": (replace(zero, gyro_bias_walk=full.gyro_bias_walk),
+                 full.gyro_bias_walk * np.sqrt(t**3 / 3.0)),
+        "scale": (replace(zero, gyro_scale=full.gyro_scale), full.gyro_scale * abs(turned)),
+    }  # fmt: skip
+    if term == "all":
+        noise, predicted = full, float(np.sqrt(sum(p**2 for _, p in parts.values())))
+    else:
+        noise, predicted = parts[term]
+    rms = float(np.sqrt(np.mean(_heading_errors(truth, noise, range(12), t) ** 2)))
+    assert 0.5 < rms / predicted < 2.0, (
+        f"{term}: heading drift RMS {np.rad2deg(rms):.4g} deg after {t:.0f} s, predicted "
+        f"{np.rad2deg(predicted):.4g} deg"
+    )
+
+
+def test_accelerometer_white_noise_position_drift(truth):
+    """With a perfect gyro, accelerometer white noise of density q gives a position error of
+    RMS q sqrt(t^3) (3 axes, q^2 t^3 / 3 each): after 30 s, 12 seeds (36 draws: outside a
+    factor of 2 with probability 1e-6), within a factor of 2."""
+    zero = ImuNoise(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    noise = replace(zero, accel_white=ImuNoise().accel_white)
+    t = 30.0
+    k = int(round(t * 100)) + 1
+    err = []
+    for seed in range(12):
+        accel, _ = imu_measurements(truth, noise, seed, SEQ)
+        T, _ = strapdown(truth.times[:k], accel[:k], truth.gyro[:k], truth.T_w_imu[0],
+                         truth.v_w[0], truth.g_w)  # fmt: skip
+        err.append(np.linalg.norm(T[-1, :3, 3] - truth.T_w_imu[k - 1, :3, 3]))
+    rms = float(np.sqrt(np.mean(np.square(err))))
+    predicted = noise.accel_white * np.sqrt(t**3)
+    assert 0.5 < rms / predicted < 2.0, f"position drift RMS {rms:.3f} m, predicted {predicted:.3f}"
