@@ -2,7 +2,8 @@
 
 Example: ``egofusion-synth --preset default --out data/synthetic --seed 0 --sequences 00-10``;
 ``--sensor-noise none`` writes today's perfect sensors (exact geometry), the default ``kitti``
-the HDL-64E and camera models of sensors.py.
+the HDL-64E and camera models of sensors.py; ``--randomize`` writes the randomized world, each
+sequence in its own drawn look (randomize.py: textures, colours, sun, sky, haze, exposure).
 """
 
 from __future__ import annotations
@@ -32,13 +33,18 @@ def main(argv: list[str] | None = None) -> int:
         default=DEFAULT_SENSOR_NOISE,
         help="sensor models (default: %(default)s; 'none' = perfect sensors)",
     )
+    ap.add_argument(
+        "--randomize",
+        action="store_true",
+        help="domain randomisation: a drawn look per sequence (randomize.py; same geometry)",
+    )
     args = ap.parse_args(argv)
     t0 = time.perf_counter()
     try:
         seqs = parse_sequences(args.sequences)
         out = generate_world(
             args.out, args.preset, args.seed, seqs, progress=not args.no_progress,
-            workers=args.workers, sensor_noise=args.sensor_noise,
+            workers=args.workers, sensor_noise=args.sensor_noise, randomize=args.randomize,
         )  # fmt: skip
     except (ValueError, KeyError) as e:
         ap.error(str(e).strip("'\""))

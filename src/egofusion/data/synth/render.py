@@ -30,9 +30,11 @@ from egofusion.data.synth.rig import (
 )
 from egofusion.data.synth.scene import MovingCars, StaticScene
 from egofusion.data.synth.textures import (
+    DEFAULT_TEXTURE,
     WINDOW_REFLECTANCE,
     FaceAttributes,
     Material,
+    TextureStyle,
     road_coordinate_map,
     shade_points,
 )
@@ -137,7 +139,10 @@ class SequenceRenderer:
 
     ``calib`` fixes camera 2 (P2) and the LiDAR extrinsic (Tr); ``image_size`` is (W, H).
     ``sensor_noise`` (None = perfect sensors) with ``seed`` and ``seq_id`` seeds the sensor
-    models' random streams (sensors.py).
+    models' random streams (sensors.py). ``texture`` is the solid textures' fine detail;
+    ``haze`` (1/m, 0 = clear air) the extinction of the camera's view: a surface at distance d
+    keeps ``exp(-haze d)`` of its radiance and takes the rest from the horizon sky (airlight,
+    Koschmieder's law); the LiDAR is not affected. The randomized world (randomize.py) sets them.
     """
 
     def __init__(
@@ -159,6 +164,8 @@ class SequenceRenderer:
         sensor_noise: sn.SensorNoise | None = None,
         seed: int = 0,
         seq_id: str = "00",
+        texture: TextureStyle = DEFAULT_TEXTURE,
+        haze: float = 0.0,
     ) -> None:
         self.scene = scene
         self.static = _Target(scene.mesh, scene.attrs)
@@ -175,6 +182,8 @@ class SequenceRenderer:
         self.lidar_min_return = float(lidar_min_return)
         self.shadows = shadows
         self.octaves = texture_octaves
+        self.texture = texture
+        self.haze = float(haze)
         self._car_cache: tuple[int, _Target | None] | None = None
         self.noise = sn.get_sensor_noise("none") if sensor_noise is None else sensor_noise
         self.seed, self.seq_id = int(seed), f"{int(seq_id):02d}"
@@ -236,6 +245,7 @@ class SequenceRenderer:
                 self.octaves,
                 need_rgb,
                 sd_map=target.sd_map,
+                style=self.texture,
             )
             refl[mask] = r
             if need_rgb:
@@ -287,6 +297,8 @@ class SequenceRenderer:
                     blocked |= cars.occluded(o, sdir)
                 lam[np.flatnonzero(lit)[blocked]] = 0.0
             rgb[sel] = albedo * (light.ambient + lam[:, None] * light.sun_color)
+            if self.haze > 0:
+                rgb[sel] = self._hazed(rgb[sel], hits.dist[sel])
         ss2 = self.ss * self.ss
         dyn = hits.dynamic.reshape(H, W, ss2).any(axis=2)
         if self.noise.camera is not None:
@@ -296,6 +308,15 @@ class SequenceRenderer:
             img = np.clip(rgb.reshape(H, W, ss2, 3).mean(axis=2), 0.0, 1.0)
         img = img ** (1 / 1.15)  # mild gamma, like a camera response
         return (img * 255.0 + 0.5).astype(np.uint8), dyn
+
+    def _hazed(self, radiance: np.ndarray, dist: np.ndarray) -> np.ndarray:
+        """Koschmieder's law: ``L t + A (1 - t)``, ``t = exp(-haze d)``, for surface radiance
+        ``(n, 3)`` at distances ``d (n,)`` m; the airlight A is the horizon sky as this camera
+        records it (times its sky radiance), so a far wall fades into the sky behind it."""
+        light = self.scene.lighting
+        sky = self.noise.camera.sky_radiance if self.noise.camera is not None else 1.0
+        t = np.exp(-self.haze * dist)[:, None]
+        return radiance * t + (light.sky_horizon * sky) * (1.0 - t)
 
     def _frame_twist(self, i: int, T_w_x: np.ndarray) -> np.ndarray:
         """Velocity twist ``(6,)`` (m/s, rad/s; rho, omega) in the frame of sensor poses

@@ -41,6 +41,8 @@ sky radiance                x 2.2        real skies are several times brighter t
                                          road, so auto exposure on the street saturates them
 motion blur                 on           image motion during the exposure, from depth, speed
                                          and yaw rate (sub-pixel at the default scale)
+digital gain                x 1          none in the default world; the randomized world
+                                         (randomize.py) draws x 0.7-1.4 per sequence
 ==========================  ===========  =====================================================
 
 Noise at a reduced image scale is that of a real image downscaled by area averaging: a pixel at
@@ -137,6 +139,9 @@ class CameraNoise:
     vignetting: float = 0.3  # relative falloff at the image corner
     sky_radiance: float = 2.2
     motion_blur: bool = True
+    #: digital gain after the read-out, which auto exposure does not meter (1 = none); the
+    #: randomized world (randomize.py) draws it per sequence
+    gain: float = 1.0
 
 
 @dataclass(frozen=True)
@@ -397,6 +402,8 @@ def expose(
         electrons = electrons + read * rng.standard_normal(electrons.shape)
     out = np.clip(exposure.analog_gain * electrons / fw, 0.0, 1.0)
     out[full] = 1.0  # the ADC's white point sits at the full well: saturated pixels are white
+    if noise.gain != 1.0:  # digital gain: scales the read-out, saturated pixels included
+        out = np.clip(noise.gain * out, 0.0, 1.0)
     return out
 
 

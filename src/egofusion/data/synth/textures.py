@@ -18,6 +18,8 @@ __all__ = [
     "Material",
     "REFLECTANCE",
     "FaceAttributes",
+    "TextureStyle",
+    "DEFAULT_TEXTURE",
     "value_noise",
     "fbm",
     "shade_points",
@@ -90,6 +92,19 @@ class FaceAttributes:
               ("material", "color", "params", "frame_o", "frame_t", "sd"))
         )  # fmt: skip
 
+
+@dataclass(frozen=True)
+class TextureStyle:
+    """The fine detail of every solid texture: albedo = base colour * (``detail_base`` +
+    ``detail_amp`` * fbm(``detail_freq`` cells per metre)) * coarse tone. The defaults are the
+    default world's; the randomized world (randomize.py) draws other sizes and contrasts."""
+
+    detail_freq: float = 0.9  # cells per metre of the first octave (1.1 m .. ~0.1 m features)
+    detail_base: float = 0.55
+    detail_amp: float = 0.9  # detail ~ 0.5 on average: the mean multiplier stays about 1
+
+
+DEFAULT_TEXTURE = TextureStyle()
 
 _PRIMES = (np.uint32(0x8DA6B343), np.uint32(0xD8163841), np.uint32(0xCB1AB31F))
 
@@ -202,12 +217,13 @@ def shade_points(
     octaves: int = 4,
     need_rgb: bool = True,
     sd_map: np.ndarray | None = None,
+    style: TextureStyle = DEFAULT_TEXTURE,
 ) -> tuple[np.ndarray | None, np.ndarray]:
     """Albedo ``(n, 3)`` (None if not ``need_rgb``) and reflectance ``(n,)`` at hit points.
 
     ``points (n, 3)`` world, ``tri_idx (n,)`` faces of the mesh whose corners are
     ``triangles (F, 3, 3)`` and attributes ``attrs``; ``up (3,)`` world up; ``sd_map`` the
-    mesh's ``road_coordinate_map`` (computed per call if None).
+    mesh's ``road_coordinate_map`` (computed per call if None); ``style`` the fine detail.
     """
     n = len(points)
     mat = attrs.material[tri_idx].astype(np.int64)
@@ -260,8 +276,9 @@ def shade_points(
         return None, refl
 
     base = attrs.color[tri_idx].copy()
-    detail = fbm(points, 0.9, octaves, 7)  # 1.1 m .. ~0.1 m features
-    albedo = base * (0.55 + 0.9 * detail)[:, None] * (0.8 + 0.4 * coarse)[:, None]
+    detail = fbm(points, style.detail_freq, octaves, 7)
+    grain = style.detail_base + style.detail_amp * detail
+    albedo = base * grain[:, None] * (0.8 + 0.4 * coarse)[:, None]
     if road.any():
         albedo[paint] = 0.85 + 0.1 * detail[paint, None]
     if side.any():

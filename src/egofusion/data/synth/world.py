@@ -41,6 +41,7 @@ from egofusion.data.kitti import (
 from egofusion.data.synth.imu import write_sequence_imu
 from egofusion.data.synth.presets import PRESETS as PRESETS_BY_NAME
 from egofusion.data.synth.presets import SynthPreset, get_preset
+from egofusion.data.synth.randomize import Appearance, apply_appearance, draw_appearance
 from egofusion.data.synth.render import SequenceRenderer
 from egofusion.data.synth.rig import calibration_for, image_size_for
 from egofusion.data.synth.scene import MovingCars, StaticScene, build_scene
@@ -65,6 +66,8 @@ __all__ = [
 ]
 
 MANIFEST = "synth_manifest.json"
+#: The randomized world's per-sequence record of its drawn look (``sequences/NN/``).
+APPEARANCE = "appearance.json"
 #: Bump when the generated content changes, so cached worlds are regenerated.
 #: 3: sensor models (sensors.py), 600-frame default 09/10, car paint reflectance from colour.
 #: 4: stops and slow traffic (trajectory.py, issue 23 item 2), corner braking at A_MAX.
@@ -86,6 +89,8 @@ class SequenceWorld:
     calib: Calibration
     image_size: tuple[int, int]  # (W, H)
     renderer: SequenceRenderer
+    #: the randomized world's look of this sequence (randomize.py); None in the default world
+    appearance: Appearance | None = None
 
     @property
     def has_velodyne(self) -> bool:
@@ -98,10 +103,12 @@ def build_sequence(
     seed: int = 0,
     n_frames: int | None = None,
     sensor_noise: str | SensorNoise | None = DEFAULT_SENSOR_NOISE,
+    randomize: bool = False,
 ) -> SequenceWorld:
     """Trajectory, scene and renderer of one sequence (nothing written, nothing rendered yet).
 
     ``sensor_noise``: a name of ``sensors.SENSOR_NOISE`` ("kitti" default, "none" = perfect).
+    ``randomize``: re-dress the sequence in its drawn look (randomize.py; same geometry).
     """
     p = get_preset(preset)
     noise = get_sensor_noise(sensor_noise)
@@ -109,15 +116,19 @@ def build_sequence(
     n = p.n_frames(seq_id) if n_frames is None else int(n_frames)
     traj = generate_trajectory(seq_id, n, seed)
     scene, cars = build_scene(traj, seed)
+    look = draw_appearance(seed, seq_id) if randomize else None
+    if look is not None:
+        scene, cars, noise = apply_appearance(look, scene, cars, noise)
+    looks = {} if look is None else {"texture": look.texture, "haze": look.haze}
     calib = calibration_for(seq_id, p.scale)
     size = image_size_for(seq_id, p.scale)
     renderer = SequenceRenderer(
         scene=scene, cars=cars, T_w_cam0=traj.T_w_cam0, times=traj.times, s_ego=traj.s,
         calib=calib, image_size=size, supersample=p.supersample, lidar_azimuth=p.lidar_azimuth,
         lidar_range=p.lidar_range, lidar_min_return=p.lidar_min_return, shadows=p.shadows,
-        texture_octaves=p.texture_octaves, sensor_noise=noise, seed=seed, seq_id=seq_id,
+        texture_octaves=p.texture_octaves, sensor_noise=noise, seed=seed, seq_id=seq_id, **looks,
     )  # fmt: skip
-    return SequenceWorld(seq_id, p, traj, scene, cars, calib, size, renderer)
+    return SequenceWorld(seq_id, p, traj, scene, cars, calib, size, renderer, look)
 
 
 def parse_sequences(spec: str | Iterable[str] | None) -> list[str] | None:
@@ -151,8 +162,10 @@ def _check_sequences(p: SynthPreset, seqs: list[str]) -> None:
         )
 
 
-def _manifest(p: SynthPreset, seed: int, seqs: list[str], noise: SensorNoise) -> dict:
-    return {
+def _manifest(
+    p: SynthPreset, seed: int, seqs: list[str], noise: SensorNoise, randomize: bool = False
+) -> dict:
+    out = {
         "version": SYNTH_VERSION,
         "preset": p.name,
         "seed": int(seed),
@@ -161,6 +174,10 @@ def _manifest(p: SynthPreset, seed: int, seqs: list[str], noise: SensorNoise) ->
         "scale": p.scale,
         "sensor_noise": noise.describe(),
     }
+    if randomize:  # the default world's manifest keeps its keys (and its cached worlds)
+        out["world"] = "randomized"
+        out["appearance"] = {s: draw_appearance(seed, s).as_dict() for s in seqs}
+    return out
 
 
 def is_complete(
@@ -169,13 +186,15 @@ def is_complete(
     seed: int,
     sequences: list[str] | None = None,
     sensor_noise: str | SensorNoise | None = DEFAULT_SENSOR_NOISE,
+    randomize: bool = False,
 ) -> bool:
-    """True if ``out_dir`` holds a finished world of this preset, seed, sequences and sensors."""
+    """True if ``out_dir`` holds a finished world of this preset, seed, sequences, sensors and
+    look (``randomize``: the randomized world, randomize.py)."""
     p = get_preset(preset)
     seqs = parse_sequences(sequences) or list(p.sequences)
     try:
         found = json.loads((Path(out_dir) / MANIFEST).read_text())
-        want = _manifest(p, seed, seqs, get_sensor_noise(sensor_noise))
+        want = _manifest(p, seed, seqs, get_sensor_noise(sensor_noise), randomize)
     except (OSError, ValueError, KeyError):
         return False
     return found == json.loads(json.dumps(want))  # tuples -> lists, as the file has them
@@ -270,6 +289,7 @@ def generate_world(
     progress: bool = True,
     workers: int | None = None,
     sensor_noise: str | SensorNoise | None = DEFAULT_SENSOR_NOISE,
+    randomize: bool = False,
 ) -> Path:
     """Render and write a synthetic KITTI world into ``out_dir`` (replaced atomically); returns it.
 
@@ -280,7 +300,9 @@ def generate_world(
     ``(seed, sequence, stage)``, so the bytes do not depend on ``workers`` (processes, one
     sequence each; default: up to 2 for worlds of more than 200 frames, where the start-up of a
     process pays off). If another process is building the same folder, this one waits and
-    returns that world when it is the one asked for.
+    returns that world when it is the one asked for. ``randomize``: the randomized world, each
+    sequence in its own drawn look (randomize.py; recorded in the manifest and in
+    ``sequences/NN/appearance.json``).
     """
     p = get_preset(preset)
     noise = get_sensor_noise(sensor_noise)
@@ -289,15 +311,15 @@ def generate_world(
     out_dir = Path(out_dir).absolute()
     out_dir.parent.mkdir(parents=True, exist_ok=True)
     with _build_lock(out_dir) as waited:
-        if waited and is_complete(out_dir, p, seed, seqs, noise):
+        if waited and is_complete(out_dir, p, seed, seqs, noise, randomize):
             return out_dir
         _clean_stale_temps(out_dir)
-        _build(out_dir, p, seed, seqs, noise, progress, workers)
+        _build(out_dir, p, seed, seqs, noise, progress, workers, bool(randomize))
     return out_dir
 
 
 def _build(out_dir: Path, p: SynthPreset, seed: int, seqs: list[str], noise: SensorNoise,
-           progress: bool, workers: int | None) -> None:  # fmt: skip
+           progress: bool, workers: int | None, randomize: bool = False) -> None:  # fmt: skip
     """Generate into ``.<world>.tmp-<pid>-<hex>`` and swap it in (holding the build lock)."""
     tmp = out_dir.parent / f".{out_dir.name}.tmp-{os.getpid()}-{uuid.uuid4().hex[:8]}"
     tmp.mkdir()
@@ -306,15 +328,20 @@ def _build(out_dir: Path, p: SynthPreset, seed: int, seqs: list[str], noise: Sen
         workers = min(2, os.cpu_count() or 1, len(seqs)) if total > 200 else 1
     try:
         t_start = time.perf_counter()
-        with _progress(progress, total, f"synth {p.name} seed {seed}") as advance:
+        label = f"synth {p.name} seed {seed}" + (" randomized" if randomize else "")
+        with _progress(progress, total, label) as advance:
             if workers <= 1:
-                timings = {s: _generate_sequence(s, p, seed, noise, tmp, advance) for s in seqs}
+                timings = {
+                    s: _generate_sequence(s, p, seed, noise, tmp, advance, randomize) for s in seqs
+                }
             else:
-                timings = _generate_parallel(seqs, p, seed, noise, tmp, advance, workers)
+                timings = _generate_parallel(seqs, p, seed, noise, tmp, advance, workers, randomize)
         timings["total_s"] = time.perf_counter() - t_start
         timings["s_per_frame"] = timings["total_s"] / max(total, 1)
         (tmp / "synth_timings.json").write_text(json.dumps(timings, indent=1))
-        manifest = _manifest(p, seed, seqs, noise)
+        manifest = _manifest(p, seed, seqs, noise, randomize)
+        for s, look in manifest.get("appearance", {}).items():  # what each sequence got
+            (tmp / "sequences" / s / APPEARANCE).write_text(json.dumps(look, indent=1))
         (tmp / MANIFEST).write_text(json.dumps(manifest, indent=1))  # last
         if out_dir.exists() or out_dir.is_symlink():
             with _no_readers(out_dir):
@@ -333,10 +360,12 @@ def _build(out_dir: Path, p: SynthPreset, seed: int, seqs: list[str], noise: Sen
 
 
 def _generate_sequence(
-    seq: str, p: SynthPreset, seed: int, noise: SensorNoise, root: Path, advance
-) -> float:
+    seq: str, p: SynthPreset, seed: int, noise: SensorNoise, root: Path, advance,
+    randomize: bool = False,
+) -> float:  # fmt: skip
     t0 = time.perf_counter()
-    _write_sequence(build_sequence(seq, p, seed, sensor_noise=noise), root, advance)
+    world = build_sequence(seq, p, seed, sensor_noise=noise, randomize=randomize)
+    _write_sequence(world, root, advance)
     return time.perf_counter() - t0
 
 
@@ -355,15 +384,17 @@ def _init_worker(queue, parent_pid: int) -> None:
 
 
 def _worker(seq: str, preset: str | SynthPreset, seed: int, noise: str | SensorNoise,
-            root: str) -> float:  # fmt: skip
+            root: str, randomize: bool = False) -> float:  # fmt: skip
     return _generate_sequence(
-        seq, get_preset(preset), seed, get_sensor_noise(noise), Path(root), lambda: _TICKS.put(1)
-    )
+        seq, get_preset(preset), seed, get_sensor_noise(noise), Path(root), lambda: _TICKS.put(1),
+        randomize,
+    )  # fmt: skip
 
 
 def _generate_parallel(
-    seqs, p: SynthPreset, seed: int, noise: SensorNoise, root: Path, advance, workers: int
-) -> dict:
+    seqs, p: SynthPreset, seed: int, noise: SensorNoise, root: Path, advance, workers: int,
+    randomize: bool = False,
+) -> dict:  # fmt: skip
     """One sequence per task in ``workers`` spawned processes; frame ticks come back by queue."""
     import multiprocessing as mp
     import queue as queue_mod
@@ -379,7 +410,8 @@ def _generate_parallel(
         workers, mp_context=ctx, initializer=_init_worker, initargs=(q, os.getpid())
     ) as pool:
         futures = {
-            s: pool.submit(_worker, s, preset_arg, seed, noise_arg, str(root)) for s in order
+            s: pool.submit(_worker, s, preset_arg, seed, noise_arg, str(root), randomize)
+            for s in order
         }
         pending = set(futures.values())
         while pending:
@@ -453,12 +485,15 @@ def world_dir(
     preset: str | SynthPreset = "default",
     seed: int = 0,
     sensor_noise: str | SensorNoise | None = DEFAULT_SENSOR_NOISE,
+    randomize: bool = False,
 ) -> Path:
     """``cache_dir/synthetic/<preset>-seed<seed>`` for the default sensors ("kitti"), and
     ``cache_dir/synthetic/<preset>-seed<seed>-<sensor noise name>`` for any other, e.g.
-    ``tiny-seed0-none``, so worlds of different sensors never share a folder."""
+    ``tiny-seed0-none``, so worlds of different sensors never share a folder; the randomized
+    world (``randomize``) adds ``-randomized``, e.g. ``tiny-seed0-randomized``."""
     noise = get_sensor_noise(sensor_noise)
     suffix = "" if noise.name == DEFAULT_SENSOR_NOISE else f"-{noise.name}"
+    suffix += "-randomized" if randomize else ""
     return Path(cache_dir) / "synthetic" / f"{get_preset(preset).name}-seed{int(seed)}{suffix}"
 
 
@@ -469,20 +504,22 @@ def ensure_world(
     progress: bool = True,
     workers: int | None = None,
     sensor_noise: str | SensorNoise | None = DEFAULT_SENSOR_NOISE,
+    randomize: bool = False,
 ) -> Path:
-    """Path of a complete world of ``preset``, ``seed`` and ``sensor_noise`` under
-    ``cache_dir``; generates it if missing, incomplete (no or a different manifest, e.g. after a
-    killed run) or outdated. Safe to call from many processes at once: one builds, the others
+    """Path of a complete world of ``preset``, ``seed``, ``sensor_noise`` and look
+    (``randomize``: the randomized world, randomize.py) under ``cache_dir``; generates it if
+    missing, incomplete (no or a different manifest, e.g. after a killed run) or outdated. Safe to call from many processes at once: one builds, the others
     wait and reuse it. The caller holds a shared reader lock on the world until it exits, so no
     other process replaces the folder under it."""
-    out = world_dir(cache_dir, preset, seed, sensor_noise).absolute()
+    out = world_dir(cache_dir, preset, seed, sensor_noise, randomize).absolute()
     out.parent.mkdir(parents=True, exist_ok=True)
-    if is_complete(out, preset, seed, sensor_noise=sensor_noise):
+    same = dict(sensor_noise=sensor_noise, randomize=randomize)
+    if is_complete(out, preset, seed, **same):
         _hold_reader(out)
-        if is_complete(out, preset, seed, sensor_noise=sensor_noise):
+        if is_complete(out, preset, seed, **same):
             return out
         _release_reader(out)  # replaced meanwhile by a different world: build ours
     # No reader lock while building: a writer waiting for readers would wait for us.
-    generate_world(out, preset, seed, progress=progress, workers=workers, sensor_noise=sensor_noise)
+    generate_world(out, preset, seed, progress=progress, workers=workers, **same)
     _hold_reader(out)
     return out
