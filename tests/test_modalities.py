@@ -73,7 +73,8 @@ def test_the_first_three_are_rgb_flow_depth_and_the_tables_follow_them():
     assert (rgb.dtype, flow.dtype, depth.dtype) == ("uint8", "float16", "float16")
     assert (rgb.rows, flow.rows, depth.rows) == ("frame", "pair", "frame")
     assert rgb.augmentation_params == {"brightness": 0.2, "contrast": 0.2, "saturation": 0.2}
-    assert flow.augmentation is None and depth.augmentation is None
+    # Flow and depth declare augmentations (augment=strong) whose defaults ({}) change nothing.
+    assert flow.augmentation_params == {} and depth.augmentation_params == {}
     assert {m.encoder_family for m in (rgb, flow, depth)} == {"cnn2d"}
 
 
