@@ -3,9 +3,9 @@
 The dead-reckoning checks integrate the IMU as read back from its files (``read_imu``) from the
 ground-truth first pose (poses/NN.txt through calib.txt's Tr and calib_imu_to_velo.txt) and the
 first record's own velocity and attitude fields, and compare with every frame's pose. Tolerances
-are about three times what was measured (docs/DATA.md, "IMU"): the perfect IMU of the default
-preset's sequence 10 (600 frames, 59.9 s, a stop at a light) drifts 0.9 mm in 10 s and 3-4 cm in
-60 s, and its attitude stays within 0.001 deg.
+are about five times what was measured (docs/DATA.md, "IMU"): the perfect IMU of the default
+preset's sequence 10 (600 frames, 59.9 s, 451 m, a stop at a light) drifts 0.6 mm in 10 s and
+2.2 cm in 59.9 s, and its attitude stays within 0.0004 deg.
 """
 
 from __future__ import annotations
@@ -193,8 +193,8 @@ def test_a_standing_car_reads_gravity_only(traj, truth):
 
 
 def test_perfect_imu_dead_reckons_the_poses(seq_files):
-    """Tolerances (3x the measured 0.9 mm / 3-4 cm / 0.001 deg): position within 3 mm over the
-    first 10 s and 0.12 m over the 59.9 s; attitude within 0.003 deg throughout."""
+    """Tolerances (about 5x the measured 0.6 mm / 2.2 cm / 0.0004 deg): position within 3 mm
+    over the first 10 s and 0.12 m over the 59.9 s; attitude within 0.002 deg throughout."""
     T, T_gt = dead_reckon_from_files(*seq_files)
     pos = np.linalg.norm(T[:, :3, 3] - T_gt[:, :3, 3], axis=1)
     rot = np.rad2deg(
@@ -202,7 +202,7 @@ def test_perfect_imu_dead_reckons_the_poses(seq_files):
     )
     assert pos[:101].max() < 3e-3, f"position error {pos[:101].max():.4f} m in the first 10 s"
     assert pos.max() < 0.12, f"position error {pos.max():.3f} m over {len(pos) / 10:.0f} s"
-    assert rot.max() < 3e-3, f"attitude error {rot.max():.5f} deg"
+    assert rot.max() < 2e-3, f"attitude error {rot.max():.5f} deg"
     # Not vacuous: the car went somewhere and turned.
     assert np.linalg.norm(T_gt[-1, :3, 3] - T_gt[0, :3, 3]) > 100.0
 
@@ -301,3 +301,51 @@ def test_accelerometer_white_noise_position_drift(truth):
     rms = float(np.sqrt(np.mean(np.square(err))))
     predicted = noise.accel_white * np.sqrt(t**3)
     assert 0.5 < rms / predicted < 2.0, f"position drift RMS {rms:.3f} m, predicted {predicted:.3f}"
+
+
+def drift_figures(seq: str, n_frames: int, seeds=(0, 1, 2), tmp_root=None) -> list[dict]:
+    """docs/DATA.md's dead-reckoning table: for the perfect IMU and each noisy seed, the worst
+    position (m), attitude and heading (deg) errors up to 10 s, 60 s and the whole span."""
+    tr = generate_trajectory(seq, n_frames, 0)
+    root = tmp_root
+    seq_dir = root / "sequences" / seq
+    seq_dir.mkdir(parents=True, exist_ok=True)
+    calib = calibration_for(seq, 0.125)
+    write_calib(seq_dir / "calib.txt", calib, write_scale=True)
+    write_times(seq_dir / "times.txt", tr.times)
+    write_poses(root / "poses" / f"{seq}.txt", tr.T_w_cam0)
+    rows = []
+    for label, noise, seed in [("perfect", None, 0)] + [
+        (f"seed {s}", ImuNoise(), s) for s in seeds
+    ]:
+        write_sequence_imu(seq_dir, tr, calib.T_cam0_velo, noise, seed)
+        T, T_gt = dead_reckon_from_files(root, seq_dir)
+        pos = np.linalg.norm(T[:, :3, 3] - T_gt[:, :3, 3], axis=1)
+        phi_b = _vee_skew(np.swapaxes(T_gt[:, :3, :3], 1, 2) @ T[:, :3, :3])
+        rot = np.rad2deg(np.linalg.norm(phi_b, axis=1))
+        up = read_imu(seq_dir).fields[0]  # the level frame's up in the first IMU frame
+        R_up = _rot(1, up[F["pitch"]]) @ _rot(0, up[F["roll"]])
+        up_w = T_gt[0, :3, :3] @ R_up.T @ [0.0, 0.0, 1.0]
+        head = np.rad2deg(np.einsum("kij,kj->ki", T_gt[:, :3, :3], phi_b) @ up_w)
+        row = {"imu": label, "length_m": float(tr.s[-1])}
+        for name, t in (("10s", 10.0), ("60s", 60.0), ("all", (n_frames - 1) * 0.1)):
+            i = min(int(round(t * 10)), n_frames - 1) + 1
+            row[name] = (float(pos[:i].max()), float(rot[:i].max()), float(np.abs(head[:i]).max()))
+        rows.append(row)
+    return rows
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seq,n_frames", [("00", 120), ("10", 600), ("00", 4541)])
+def test_drift_figures_of_the_docs(seq, n_frames, tmp_path):
+    """Prints docs/DATA.md's IMU table (run with -s); holds the perfect IMU to its tolerances
+    and the noisy one to drifting far more than it."""
+    rows = drift_figures(seq, n_frames, tmp_root=tmp_path)
+    for r in rows:
+        print(seq, n_frames, r["imu"], f"{r['length_m']:.0f} m", *(
+            f"{k}: pos {r[k][0]:.3g} m rot {r[k][1]:.3g} deg heading {r[k][2]:.3g} deg"
+            for k in ("10s", "60s", "all")))  # fmt: skip
+    perfect, noisy = rows[0], rows[1:]
+    assert perfect["10s"][0] < 3e-3 and perfect["all"][1] < 2e-3
+    assert perfect["60s"][0] < 0.12
+    assert all(r["10s"][0] > 30 * perfect["10s"][0] for r in noisy)
