@@ -43,6 +43,7 @@ __all__ = [
     "available_encoders",
     "adapt_input_conv",
     "pretrained_weights_path",
+    "require_pretrained_weights",
 ]
 
 
@@ -385,14 +386,45 @@ def _build_resnet(
     elif allow_download:
         backbone = constructor(weights=weights)  # downloads into the hub cache
     else:
-        raise PretrainedWeightsMissing(
-            f"pretrained {arch} weights ({weights}) not found at {path} and downloads are off. "
-            f"Either run once with network access: "
-            f"python -c \"import torchvision; torchvision.models.{arch}(weights='{weights.name}')\" "
-            f"(or copy {path.name} into {path.parent}; TORCH_HOME moves the cache), "
-            f"or set encoder.pretrained=false, or set encoder.allow_download=true."
-        )
+        raise PretrainedWeightsMissing(_missing_weights_message(arch, weights, path))
     return ResNetEncoder(backbone, in_channels, adapt=True)
+
+
+def _missing_weights_message(arch: str, weights: torchvision.models.WeightsEnum, path: Path) -> str:
+    """Where the file was expected, which folder decides it, and the three ways out."""
+    home = os.environ.get("TORCH_HOME")
+    where = f"TORCH_HOME={home}" if home else "TORCH_HOME unset: ~/.cache/torch"
+    return (
+        f"encoder.pretrained=true: the ImageNet weights of {arch} ({weights}) are not in the "
+        f"local torch hub cache, and nothing is downloaded unless asked.\n"
+        f"  expected file: {path}\n"
+        f"  (torch.hub.get_dir()/checkpoints/, the hub folder under TORCH_HOME; {where})\n"
+        f"Either:\n"
+        f"  - add encoder.allow_download=true to let torchvision download it into that folder;\n"
+        f"  - or fetch it once on a machine with network access, "
+        f"python -c \"import torchvision; torchvision.models.{arch}(weights='{weights.name}')\", "
+        f"and copy {path.name} into {path.parent}/;\n"
+        f"  - or set encoder.pretrained=false to train from scratch."
+    )
+
+
+def require_pretrained_weights(name: str, allow_download: bool = False) -> Path | None:
+    """Check, before anything is built, that encoder ``name`` can get its pretrained weights.
+
+    Returns the cache file where it is there; None for an encoder without torchvision weights
+    (its builder rejects ``pretrained=True`` itself) or where ``allow_download`` lets torchvision
+    fetch the file. Raises :class:`PretrainedWeightsMissing` otherwise. Reads and downloads
+    nothing.
+    """
+    weights = _RESNETS.get(name)
+    if weights is None:
+        return None
+    path = pretrained_weights_path(weights)
+    if path.is_file():
+        return path
+    if allow_download:
+        return None
+    raise PretrainedWeightsMissing(_missing_weights_message(name, weights, path))
 
 
 _RESNETS = {

@@ -159,6 +159,54 @@ def validate_config(cfg: DictConfig) -> None:
             f"evaluation.rotation_angle={angle!r}: expected one of {', '.join(ROTATION_ANGLES)} "
             "(trace: kitti-odom-eval's RPE rotation angle)"
         )
+    check_pretrained_weights(cfg)
+
+
+ENCODER_TARGET = "egofusion.models.encoders.build_encoder"
+
+
+def _encoder_nodes(node, path: str = ""):
+    """``(dotted key, node)`` of every ``build_encoder`` node in the config (``encoder``,
+    ``fusion.encoder``, ``fusion.branch_encoders.*``, ...); keys that do not resolve outside a
+    Hydra run are skipped."""
+    from omegaconf import DictConfig, ListConfig
+
+    if isinstance(node, DictConfig):
+        if node.get("_target_", None) == ENCODER_TARGET:
+            yield path, node
+        for key in node:
+            if path == "" and key == "hydra":
+                continue
+            try:
+                child = node[key]
+            except Exception:  # noqa: BLE001 - an interpolation only Hydra's run resolves
+                continue
+            yield from _encoder_nodes(child, f"{path}.{key}" if path else str(key))
+    elif isinstance(node, ListConfig):
+        for i, child in enumerate(node):
+            yield from _encoder_nodes(child, f"{path}[{i}]")
+
+
+def check_pretrained_weights(cfg: DictConfig) -> None:
+    """Stop at startup, before the world, the cache or the network is built, where an encoder
+    asks for pretrained weights that are not in the local torch hub cache and downloads are off
+    (``encoder.pretrained=true``, as ``experiment=paper`` sets it, on a fresh machine).
+
+    The error (:class:`~egofusion.models.encoders.PretrainedWeightsMissing`) names the expected
+    file, ``TORCH_HOME`` and ``encoder.allow_download=true``. Nothing is read or downloaded.
+    """
+    wanted = {}
+    for key, node in _encoder_nodes(cfg):
+        if node.get("pretrained", False):
+            wanted.setdefault((str(node.name), bool(node.get("allow_download", False))), key)
+    if not wanted:
+        return
+    from egofusion.models.encoders import require_pretrained_weights
+
+    for (name, allow_download), key in wanted.items():
+        path = require_pretrained_weights(name, allow_download=allow_download)
+        if path is not None:
+            log.info("Pretrained weights of %s (%s): %s", name, key, path)
 
 
 def is_multirun() -> bool:
