@@ -1,0 +1,140 @@
+"""What temporal context costs per training step: temporal=none vs gru vs transformer.
+
+    OMP_NUM_THREADS=1 python benchmarks/bench_temporal.py [--repeats 7] [--steps 3]
+        [--json out.json]
+
+One training step (zero_grad, forward, loss on every pair, backward, fused AdamW) of the
+default model (intermediate fusion, two ResNet18s, per-DoF heads; ``egofusion.bench.models``)
+at the CPU preset's crop (27x144), on random batches, one torch thread:
+
+- ``none_b12``: the per-pair model on a batch of 12 pairs (its training step at data.batch_size=12);
+- ``none_b60``: the per-pair model on 60 pairs, as many as a window batch holds;
+- ``gru``, ``transformer``: ``TemporalFusion`` over the same stage (the values of
+  conf/temporal/<kind>.yaml), 12 windows of 5 pairs.
+
+Arms are interleaved repetition by repetition (load on the machine weighs on all alike);
+reported: the median step ms with its range, ms per pair, and each temporal arm's step over
+``none_b60``'s (paired per repetition). The CPU model heads the output.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import json
+import sys
+import time
+from pathlib import Path
+
+import yaml
+
+CONF = Path(__file__).resolve().parents[1] / "conf" / "temporal"
+HW = (27, 144)  # the CPU preset's crop (benchmarks/bench_train_step.py --size cpu)
+BATCH, WINDOW = 12, 5
+ARMS = ("none_b12", "none_b60", "gru", "transformer")
+
+
+def temporal_arguments(kind: str) -> dict:
+    """The TemporalFusion arguments of conf/temporal/<kind>.yaml (window set here)."""
+    node = yaml.safe_load((CONF / f"{kind}.yaml").read_text())["fusion"]["temporal"]
+    return {k: v for k, v in node.items() if not k.startswith("_") and k != "window"}
+
+
+def window_batch(batch: int, window: int, hw: tuple[int, int], seed: int = 0) -> dict:
+    """A window batch like the data module's: each tensor (B, T, ...)."""
+    from egofusion.bench.models import random_batch
+
+    flat = random_batch(batch * window, hw, seed=seed)
+    return {k: v.reshape(batch, window, *v.shape[1:]) for k, v in flat.items()}
+
+
+def build(arm: str, stage):
+    from egofusion.bench.models import optimizer_factory, random_batch
+    from egofusion.models.temporal import TemporalFusion
+
+    stage = copy.deepcopy(stage)
+    if arm.startswith("none"):
+        model, batch = stage, random_batch(int(arm.split("_b")[1]), HW)
+    else:
+        model = TemporalFusion(stage, window=WINDOW, **temporal_arguments(arm))
+        batch = window_batch(BATCH, WINDOW, HW)
+    model.train()
+    return model, optimizer_factory()(params=model.parameters()), batch
+
+
+def main(argv: list[str] | None = None) -> int:
+    import torch
+
+    from egofusion.bench.models import build_model, pose_loss, train_step
+    from egofusion.bench.stats import paired_ratios, spread
+    from egofusion.hardware import host_cpu
+    from egofusion.provenance import provenance
+
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--repeats", type=int, default=7)
+    p.add_argument("--steps", type=int, default=3, help="timed steps per repetition")
+    p.add_argument("--json", type=Path)
+    a = p.parse_args(argv)
+    started = time.time()
+    torch.set_num_threads(1)
+    host = {**host_cpu(), "torch": torch.__version__, "threads": torch.get_num_threads()}
+    print(json.dumps({"host": host}), file=sys.stderr)
+    torch.manual_seed(0)
+    stage = build_model("resnet18")
+    loss_fn = pose_loss()
+    runs = {}
+    for arm in ARMS:
+        model, opt, batch = build(arm, stage)
+        for _ in range(2):  # warm-up (oneDNN primitive caches, allocator)
+            train_step(model, loss_fn, opt, batch)
+        runs[arm] = {"model": model, "opt": opt, "batch": batch, "ms": []}
+    for r in range(a.repeats):
+        for arm in ARMS if r % 2 == 0 else ARMS[::-1]:
+            v = runs[arm]
+            t0 = time.perf_counter()
+            for _ in range(a.steps):
+                train_step(v["model"], loss_fn, v["opt"], v["batch"])
+            v["ms"].append(1e3 * (time.perf_counter() - t0) / a.steps)
+        print(f"repeat {r + 1}/{a.repeats} done", file=sys.stderr)
+    result = {
+        "benchmark": "bench_temporal",
+        "host": host,
+        "input_hw": list(HW),
+        "batch_size": BATCH,
+        "window": WINDOW,
+        "steps_per_repeat": a.steps,
+        "repeats": a.repeats,
+        "temporal": {k: temporal_arguments(k) for k in ("gru", "transformer")},
+        "arms": {},
+    }
+    base = runs["none_b60"]["ms"]
+    for arm in ARMS:
+        ms = runs[arm]["ms"]
+        pairs = runs[arm]["batch"]["target"].shape[:-1].numel()
+        params = sum(p.numel() for p in runs[arm]["model"].parameters())
+        result["arms"][arm] = {
+            "pairs_per_step": pairs,
+            "parameters": params,
+            **spread("step_ms", ms),
+            "ms_per_pair": round(sorted(ms)[len(ms) // 2] / pairs, 2),
+            **spread("step_over_none_b60", paired_ratios(ms, base)),
+            "step_ms_per_repeat": [round(x, 1) for x in ms],
+        }
+    result["provenance"] = provenance(started=started)
+    text = json.dumps(result, indent=1, default=float)
+    if a.json:
+        a.json.write_text(text + "\n")
+    print(text)
+    print(f"CPU: {host['cpu_model']}", file=sys.stderr)
+    for arm, v in result["arms"].items():
+        print(
+            f"{arm:12s} {v['step_ms']:8.1f} ms [{v['step_ms_min']:.1f} .. {v['step_ms_max']:.1f}]"
+            f"  {v['ms_per_pair']:6.2f} ms/pair  x{v['step_over_none_b60']:.3f} of none_b60"
+            f"  {v['parameters'] / 1e6:.2f} M params",
+            file=sys.stderr,
+        )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
