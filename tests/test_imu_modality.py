@@ -302,7 +302,7 @@ def test_the_sequence_encoder_is_chosen_from_the_config(compose, tmp_path):
     for fusion in ("early", "intermediate", "late"):
         cfg = compose(
             [f"fusion={fusion}", "data.modalities=[rgb,imu]", "encoder=test_tiny",
-             "fusion.sequence_encoder=bilstm"],
+             "+fusion.sequence_encoder=bilstm"],
             output_dir=tmp_path,
         )  # fmt: skip
         net = build_network(cfg)
@@ -377,7 +377,7 @@ def _tiny_data(cache_dir: Path) -> list[str]:
         "data.persistent_workers=false",
         "+data.progress=false",
         "encoder=test_tiny",
-        "fusion.sequence_encoder=cnn1d_tiny",
+        "+fusion.sequence_encoder=cnn1d_tiny",
     ]
 
 

@@ -7,6 +7,3 @@ defaults:
 _target_: egofusion.models.fusion.EarlyFusion
 modalities: ${data.modalities}
 encoder: ${encoder}
-# The encoder of every sequence modality's branch (imu), a registered name: cnn1d (null: each
-# declaration's own, cnn1d for imu), bilstm (2-layer bidirectional LSTM, hidden 128), cnn1d_tiny.
-sequence_encoder: null

@@ -12,6 +12,3 @@ encoder: ${encoder}
 # Per-branch encoder overrides, e.g.
 # '+fusion.branch_encoders.flow_depth={_target_: egofusion.models.encoders.build_encoder, _partial_: true, name: small_cnn}'
 branch_encoders: {}
-# The encoder of every sequence modality's branch (imu), a registered name: cnn1d (null: each
-# declaration's own, cnn1d for imu), bilstm (2-layer bidirectional LSTM, hidden 128), cnn1d_tiny.
-sequence_encoder: null

@@ -11,6 +11,3 @@ grouping: paper
 encoder: ${encoder}
 branch_encoders: {}
 combine: learned
-# The encoder of every sequence modality's branch (imu), a registered name: cnn1d (null: each
-# declaration's own, cnn1d for imu), bilstm (2-layer bidirectional LSTM, hidden 128), cnn1d_tiny.
-sequence_encoder: null

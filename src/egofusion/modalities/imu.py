@@ -16,7 +16,7 @@ the checkpoint). Training augmentation: one constant bias per axis over a sample
 and every pair of a temporal window), uniform in ``[-accel_bias, accel_bias]`` m/s^2 for the
 accelerometer and ``[-gyro_bias, gyro_bias]`` rad/s for the gyroscope, the slowly drifting
 offsets of a MEMS IMU. Encoded by a 1-D CNN (``cnn1d``: 6 -> 64 -> 128 -> 256 over the 11
-samples) unless ``fusion.sequence_encoder`` names another (``bilstm``).
+samples) unless ``+fusion.sequence_encoder`` names another (``bilstm``).
 """
 
 from __future__ import annotations

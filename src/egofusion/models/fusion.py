@@ -262,7 +262,7 @@ def sequence_encoder_factory(
     members: Sequence[str], sequence_encoder: SequenceEncoder = None, owner: str = "model"
 ) -> EncoderFactory:
     """The encoder factory of a sequence branch: ``sequence_encoder`` (a registered name such as
-    ``"bilstm"``, or a factory; the config's ``fusion.sequence_encoder``) if given, else the
+    ``"bilstm"``, or a factory; the config's ``+fusion.sequence_encoder``) if given, else the
     encoder its first modality's declaration names (``Modality.encoder``, ``cnn1d`` for imu)."""
     if sequence_encoder is not None:
         if isinstance(sequence_encoder, str):
@@ -272,7 +272,7 @@ def sequence_encoder_factory(
     if declared is None:
         raise ValueError(
             f"{owner} holds sequence modalities {list(members)} whose declaration names no "
-            "encoder; set Modality.encoder, fusion.sequence_encoder=<name> or "
+            "encoder; set Modality.encoder, +fusion.sequence_encoder=<name> or "
             "+fusion.branch_encoders.<branch>=..."
         )
     return partial(build_encoder, declared)

@@ -1,0 +1,111 @@
+"""What the IMU branch costs a training step: every fusion stage with and without the imu.
+
+    python benchmarks/bench_imu.py [--reps 10] [--threads 1] [--json OUT.json]
+
+Each model is built from the real configs (``fusion=<stage>``, the default encoder resnet18
+and per-DoF heads; ``data.modalities`` rgb, flow, depth, then the same plus imu with its
+default ``cnn1d`` encoder and with ``+fusion.sequence_encoder=bilstm``) and trained on in-memory
+batches of the CPU default preset's shapes (crop 27x144, batch 12; imu ``(12, 11, 6)``). The
+figure is the median milliseconds of one step (forward, loss, backward, fused AdamW) over
+``--reps`` steps after two warm-up steps, the arms of a stage interleaved step by step so that
+load from other processes falls on all of them alike; the range is min-max over the steps.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import statistics
+import time
+from pathlib import Path
+
+import torch
+from hydra import compose, initialize_config_dir
+from hydra.core.global_hydra import GlobalHydra
+from hydra.utils import instantiate
+
+from egofusion.models.loss import PoseLoss
+
+CONF = str(Path(__file__).resolve().parents[1] / "conf")
+H, W, B = 27, 144, 12
+ARMS = {
+    "rgb+flow+depth": ["data.modalities=[rgb,flow,depth]"],
+    "+imu (cnn1d)": ["data.modalities=[rgb,flow,depth,imu]"],
+    "+imu (bilstm)": ["data.modalities=[rgb,flow,depth,imu]", "+fusion.sequence_encoder=bilstm"],
+}
+
+
+def build(stage: str, overrides: list[str]) -> torch.nn.Module:
+    GlobalHydra.instance().clear()
+    with initialize_config_dir(config_dir=CONF, version_base="1.3"):
+        cfg = compose("config", overrides=[f"fusion={stage}", *overrides])
+    return instantiate(cfg.fusion, _convert_="all")
+
+
+def batch_for(model: torch.nn.Module) -> dict[str, torch.Tensor]:
+    batch = {
+        "rgb": torch.randn(B, 3, H, W),
+        "flow": torch.randn(B, 2, H, W),
+        "depth": torch.randn(B, 1, H, W),
+        "target": torch.randn(B, 3),
+    }
+    if "imu" in model.modalities:
+        batch["imu"] = torch.randn(B, 11, 6)
+    return batch
+
+
+def measure(stage: str, reps: int) -> dict[str, dict[str, float]]:
+    torch.manual_seed(0)
+    loss = PoseLoss()
+    arms = {}
+    for name, overrides in ARMS.items():
+        model = build(stage, overrides)
+        opt = torch.optim.AdamW(model.parameters(), lr=1e-4, fused=True)
+        arms[name] = (model, opt, batch_for(model), [])
+    for i in range(reps + 2):
+        for model, opt, batch, times in arms.values():
+            t0 = time.perf_counter()
+            out = model(batch)
+            value = loss(out.pose, batch["target"])["loss"]
+            opt.zero_grad(set_to_none=True)
+            value.backward()
+            opt.step()
+            if i >= 2:
+                times.append(time.perf_counter() - t0)
+    return {
+        name: {
+            "parameters": sum(p.numel() for p in model.parameters()),
+            "step_ms": statistics.median(times) * 1000,
+            "min_ms": min(times) * 1000,
+            "max_ms": max(times) * 1000,
+        }
+        for name, (model, _, _, times) in arms.items()
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--reps", type=int, default=10)
+    parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--json", type=Path, default=None)
+    parser.add_argument("--stages", nargs="+", default=["early", "intermediate", "late"])
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+    results = {stage: measure(stage, args.reps) for stage in args.stages}
+    print(f"cpu: {platform.processor() or platform.machine()}, torch threads {args.threads}")
+    print(f"{'stage':<14}{'arm':<16}{'parameters':>12}{'step ms':>9}{'range ms':>14}{'vs base':>9}")
+    for stage, arms in results.items():
+        base = arms["rgb+flow+depth"]["step_ms"]
+        for name, r in arms.items():
+            span = f"{r['min_ms']:.0f}-{r['max_ms']:.0f}"
+            print(
+                f"{stage:<14}{name:<16}{r['parameters']:>12,}{r['step_ms']:>9.1f}{span:>14}"
+                f"{r['step_ms'] / base:>8.2f}x"
+            )
+    if args.json:
+        args.json.write_text(json.dumps(results, indent=2))
+
+
+if __name__ == "__main__":
+    main()
