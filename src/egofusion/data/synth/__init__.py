@@ -2,8 +2,8 @@
 odometry layout, so the whole platform runs (and is tested) without the real data set.
 
 Stages, one file each: presets -> trajectory -> scene (+ textures) -> rig + render (+ sensors:
-the LiDAR and camera noise models) -> world (generate_world / ensure_world) -> cli
-(``egofusion-synth``).
+the LiDAR, camera and IMU noise models; imu: the 100 Hz IMU from the trajectory) -> world
+(generate_world / ensure_world) -> cli (``egofusion-synth``).
 """
 
 from egofusion.data.synth.presets import PRESETS, SynthPreset, get_preset
