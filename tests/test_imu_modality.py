@@ -461,6 +461,12 @@ def test_export_refusal_names_the_imu_modality_and_windows():
     assert "DeepVO reads windows of window=5" in export_refusal(deepvo)
     temporal = {**ok, "fusion": {"_target_": "my.Temporal", "window": 3}}
     assert "window=3" in export_refusal(temporal)
+    # temporal=gru (conf/temporal/): the frame stage wrapped by a fusion.temporal node.
+    gru = {"data": {"modalities": ["rgb", "flow", "depth"]},
+           "fusion": {"_target_": "egofusion.models.fusion.IntermediateFusion",
+                      "temporal": {"_target_": "egofusion.models.temporal.TemporalFusion",
+                                   "window": 4}}}  # fmt: skip
+    assert "TemporalFusion reads windows of window=4" in export_refusal(gru)
     with pytest.raises(NotExportable, match="run.ckpt: the imu modality"):
         check_exportable(imu, where="run.ckpt")
 

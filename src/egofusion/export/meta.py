@@ -87,9 +87,11 @@ def export_refusal(config: dict[str, Any], meta: EngineMeta | None = None) -> st
             f"{modalities}. Export a model trained without it, e.g. data.modalities="
             f"[{','.join(m for m in modalities if m in EXPORTABLE_MODALITIES) or 'rgb,flow,depth'}]"
         )
-    window = max(_window(data), _window(fusion), meta.window if meta else 1)
+    temporal = fusion.get("temporal") if isinstance(fusion.get("temporal"), dict) else None
+    window = max(_window(data), _window(fusion), _window(temporal), meta.window if meta else 1)
     if window > 1:
-        model = str(fusion.get("_target_", "the model")).rsplit(".", 1)[-1]
+        node = temporal or fusion
+        model = str(node.get("_target_", "the model")).rsplit(".", 1)[-1]
         return (
             f"{model} reads windows of window={window} frame pairs, and export supports "
             "frame-pair models only (window=1: fusion=early, intermediate or late); temporal "
