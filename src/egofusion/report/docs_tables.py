@@ -625,6 +625,7 @@ def train_step_options(root: Path, page: Path) -> str:
 
 README, STUDIES_MD = Path("README.md"), Path("docs/STUDIES.md")
 EVALUATION, PERFORMANCE = Path("docs/EVALUATION.md"), Path("docs/PERFORMANCE.md")
+REAL_KITTI = Path("docs/REAL_KITTI.md")
 
 # (page, block name) -> generator(root, page) -> the block's text.
 BLOCKS: dict[tuple[Path, str], Callable[[Path, Path], str]] = {
@@ -817,6 +818,44 @@ QUOTES: tuple[Quote, ...] = (
         "val/score 0.287 ± 0.04573, test RPE 0.1365 ± 0.01075 m",
         f"{RESULTS}/optimizer/report.csv, optimizer=adamw",
         _arm_figures("optimizer", "adamw"),
+    ),
+    Quote(
+        EVALUATION,
+        "KISS-ICP reaches 0.09562 % t_rel and 0.01813 m RPE",
+        f"{RESULTS}/batch_size/report.md, kiss_icp mean row of data.batch_size=12",
+        lambda root: "KISS-ICP reaches {:.4g} % t_rel and {:.4g} m RPE".format(
+            per_sequence(root, "batch_size", "12")["kiss_icp"]["mean"]["t_rel"],
+            per_sequence(root, "batch_size", "12")["kiss_icp"]["mean"]["rpe_trans"],
+        ),
+    ),
+    Quote(
+        REAL_KITTI,
+        "| 2,249,856.5 B |",
+        f"{BENCH}/{AVX512_QUICK} cache_bytes_per_frame_full",
+        lambda root: f"| {_bench(AVX512_QUICK)(root)['cache_bytes_per_frame_full']:,} B |",
+    ),
+    Quote(
+        REAL_KITTI,
+        "| 72 ms per frame",
+        f"{BENCH}/prep_pipeline_2026-12-16.json prep_ms_per_frame_after",
+        lambda root: "| {:.0f} ms per frame".format(
+            _bench("prep_pipeline_2026-12-16.json")(root)["prep_ms_per_frame_after"]
+        ),
+    ),
+    Quote(
+        REAL_KITTI,
+        "| 0.91 samples/s (fp32, batch 4)",
+        f"{BENCH}/{AVX512_QUICK} train_samples_per_s_full_fp32, settings.paper_batch",
+        lambda root: "| {:.2f} samples/s (fp32, batch {})".format(
+            _bench(AVX512_QUICK)(root)["train_samples_per_s_full_fp32"],
+            _bench(AVX512_QUICK)(root)["settings"]["paper_batch"],
+        ),
+    ),
+    Quote(
+        REAL_KITTI,
+        "| 3.99 GiB (CPU) |",
+        f"{BENCH}/{AVX512_QUICK} peak_rss_gib",
+        lambda root: f"| {_bench(AVX512_QUICK)(root)['peak_rss_gib']:.2f} GiB (CPU) |",
     ),
     Quote(
         EVALUATION,
