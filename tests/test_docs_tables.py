@@ -137,3 +137,59 @@ def test_bench_tables_name_cpu_commit_and_date():
         (REPO / "docs/results/bench/quick_amd-epyc-avx2_2026-12-17.json").read_text()
     )
     assert f"{quick['lightning_over_plain']:.3f}" in text
+
+
+def _run(run_dir: Path, arm: str, seed: int, rpe: float, provenance: dict) -> None:
+    """A finished run folder as train.py leaves it (no TensorBoard events)."""
+    import yaml
+
+    from egofusion.constants import METRIC_KEYS
+
+    (run_dir / ".hydra").mkdir(parents=True)
+    overrides = [f"augment={arm}", f"seed={seed}"]
+    (run_dir / ".hydra" / "overrides.yaml").write_text(yaml.safe_dump(overrides))
+    choices = {"hydra": {"runtime": {"choices": {"augment": arm}}}}
+    (run_dir / ".hydra" / "hydra.yaml").write_text(yaml.safe_dump(choices))
+    (run_dir / "config_resolved.yaml").write_text(yaml.safe_dump({"seed": seed}))
+
+    def block(scale: float) -> dict:
+        seqs = {s: {k: scale * rpe * f for k in METRIC_KEYS} for s, f in (("09", 0.5), ("10", 1.5))}
+        seqs["mean"] = {k: (seqs["09"][k] + seqs["10"][k]) / 2 for k in METRIC_KEYS}
+        return seqs
+
+    metrics = {"fusion": block(1.0), "mean_motion": block(3.0), "kiss_icp": block(0.1)}
+    (run_dir / "metrics.json").write_text(json.dumps(metrics))
+    summary = {
+        "optimized_metric": "val/score",
+        "value": rpe,
+        "best_epoch": 2,
+        "tested_epoch": 2,
+        "val": {"rpe_trans": rpe, "rpe_rot": rpe, "score": rpe},
+        "provenance": provenance,
+    }
+    (run_dir / "summary.json").write_text(json.dumps(summary))
+
+
+def test_a_study_written_by_egofusion_report_is_picked_up(copy: Path, tmp_path: Path):
+    """A new study folder as egofusion-report writes it today, provenance.json included."""
+    from egofusion.report import write_report
+
+    block = {
+        "commit": "fedcba9876543210",
+        "dirty": False,
+        "machine": {"cpu_model": "Test CPU 9000", "cpu_cores": 4},
+    }
+    runs = tmp_path / "multirun"
+    rpes = {"none": (0.30, 0.32, 0.31), "strong": (0.20, 0.21, 0.19)}
+    for arm, values in rpes.items():
+        for seed, rpe in enumerate(values, start=1):
+            _run(runs / f"augment={arm},seed={seed}", arm, seed, rpe, block)
+    out = copy / "docs/results/augmentation"
+    write_report(runs, out_dir=out)
+    assert (out / "provenance.json").is_file()
+    write(copy)
+    readme = (copy / README).read_text(encoding="utf-8")
+    row = next(line for line in readme.splitlines() if line.startswith("| augmentation |"))
+    # test RPE is the fusion mean over 09 and 10, i.e. rpe itself; mean ± sample std over seeds
+    assert "| none / strong | 0.310 ± 0.010 / 0.200 ± 0.010 |" in row
+    assert "augmentation: runs at commit fedcba9 on Test CPU 9000, 4 cores" in readme

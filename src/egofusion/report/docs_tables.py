@@ -137,7 +137,7 @@ def study_summary(root: Path, folder: str) -> str:
     text = _report_md(root, folder)
     table = _table_lines(_section(text, "Summary"))
     verdicts = [line for line in _section(text, "Significance") if line.startswith("- ")]
-    head = "Verdicts (Welch over seeds, the best arm against each other; Holm-adjusted with more than two arms):"
+    head = "Verdicts (Welch over seeds; the report's Significance section says how p is adjusted):"
     return "\n".join([*table, "", head, "", *verdicts])
 
 
@@ -273,7 +273,9 @@ def results_at_a_glance(root: Path, page: Path) -> str:
         verdicts = [
             line[2:]
             for line in _section(text, "Significance")
-            if line.startswith("- ") and "not established" not in line
+            if line.startswith("- ")
+            and "not established" not in line
+            and not line[2:].startswith("exploratory")  # no claim (egofusion.report.stats)
         ]
         seeds = "/".join(sorted({str(int(n)) for n in frame["n"]}))
         rows.append(
@@ -538,6 +540,13 @@ def _bench_rows(f: _BenchFile, page: Path) -> list[list[str]]:
                 value += _engine_stages(d)
             target = " / ".join(_target(d, k) for k in present)
             rows.append([label, value, target, f.source(page)])
+        host = d.get("host") or {}
+        if host.get("loadavg_1min") is not None:
+            end = host.get("loadavg_1min_end")
+            load = _num(host["loadavg_1min"]) + (f" / {_num(end)}" if end is not None else "")
+            threads = host.get("torch_threads")
+            label = f"load average (1 min) at the start / end, {threads} torch threads"
+            rows.append([label, load, "-", f.source(page)])
     elif "stages_s" in d:  # the main-job timing
         stages = ", ".join(f"{k} {v:.1f}" for k, v in d["stages_s"].items())
         rows.append(
