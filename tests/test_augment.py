@@ -370,5 +370,7 @@ def test_tiny_training_run_finishes(compose, tiny_cache_dir, tmp_path, arm):
         trainer.fit(module, datamodule=dm)
     assert trainer.global_step == 2
     assert dm.augment["name"] == arm
+    # The arm is in the checkpoint's stored config (data.augment and the group's node).
+    assert module.config["data"]["augment"]["name"] == arm == module.config["augment"]["name"]
     for key in ("train/loss_epoch", "val/loss"):
         assert math.isfinite(float(trainer.callback_metrics[key])), key
