@@ -508,3 +508,45 @@ def test_egofusion_export_refuses_an_imu_checkpoint_before_building_it(
     torch.save(raw, windowed)
     with pytest.raises(SystemExit, match=r"windowed\.ckpt: .*window=3 frame pairs"):
         cli.main([f"ckpt_path={windowed}"])
+
+
+@pytest.mark.slow
+@pytest.mark.e2e
+def test_train_and_eval_apps_run_with_the_imu(imu_cache_dir, tmp_path, tiny_overrides, run_train):
+    """train.py and eval.py on [rgb, flow, depth, imu]: the checkpoint carries the imu's
+    statistics, and eval.py rebuilds the network and inputs from it to the same metrics."""
+    import json
+
+    run_dir = tmp_path / "run"
+    run_train(
+        [
+            *tiny_overrides(imu_cache_dir, run_dir),
+            "data.modalities=[rgb,flow,depth,imu]",
+            "encoder=test_tiny",
+            "+fusion.sequence_encoder=bilstm_tiny",
+            "evaluation.baselines=[mean_motion]",
+        ],
+        cwd=tmp_path,
+    )
+    metrics = json.loads((run_dir / "metrics.json").read_text())
+    assert {"09", "10"} <= set(metrics["fusion"])
+    ckpt = torch.load(run_dir / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=False)
+    inputs = ckpt["egofusion"]["inputs"]
+    assert inputs["modalities"] == ["rgb", "flow", "depth", "imu"]
+    assert len(inputs["norm_stats"]["extra"]["imu"]["std"]) == 6
+    assert any(k.startswith("model.encoders.imu.lstm") for k in ckpt["state_dict"])
+    eval_dir = tmp_path / "eval"
+    run_train(
+        [
+            f"ckpt_path={run_dir / 'checkpoints' / 'best.ckpt'}",
+            "data.preset=tiny",
+            "data.num_workers=0",
+            f"data.cache_dir={imu_cache_dir}",
+            f"hydra.run.dir={eval_dir}",
+            "evaluation.baselines=[mean_motion]",
+        ],
+        cwd=tmp_path,
+        script="eval.py",
+    )
+    again = json.loads((eval_dir / "metrics.json").read_text())
+    assert again["fusion"]["09"]["rpe_trans"] == pytest.approx(metrics["fusion"]["09"]["rpe_trans"])
