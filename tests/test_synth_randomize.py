@@ -8,6 +8,7 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import warnings
 from dataclasses import replace
 from pathlib import Path
 
@@ -197,3 +198,122 @@ def test_gain_scales_the_read_out():
     base = sn.expose(cam, radiance, exp, 1.0, np.random.default_rng(0))
     doubled = sn.expose(replace(cam, gain=2.0), radiance, exp, 1.0, np.random.default_rng(0))
     np.testing.assert_allclose(doubled, 2.0 * base)
+
+
+# ------------------------------------------------------------------------------- the data module
+
+
+@pytest.fixture(scope="module")
+def two_worlds(tmp_path_factory, tiny_world) -> Path:
+    """A cache folder with the default tiny world (the session's) and the randomized one."""
+    cache = tmp_path_factory.mktemp("worlds_cache")
+    (cache / "synthetic").mkdir()
+    (cache / "synthetic" / "tiny-seed0").symlink_to(tiny_world, target_is_directory=True)
+    generate_world(world_dir(cache, "tiny", 0, randomize=True), "tiny", 0, progress=False,
+                   randomize=True)  # fmt: skip
+    return cache
+
+
+def _compose(overrides: list[str], out: Path):
+    from hydra import compose, initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+    from hydra.core.hydra_config import HydraConfig
+    from omegaconf import open_dict
+
+    GlobalHydra.instance().clear()
+    conf = Path(__file__).resolve().parents[1] / "conf"
+    with initialize_config_dir(config_dir=str(conf), version_base="1.3"):
+        cfg = compose("config", overrides=overrides, return_hydra_config=True)
+    with open_dict(cfg):
+        cfg.hydra.runtime.output_dir = str(out)
+    HydraConfig.instance().set_config(cfg)
+    return cfg
+
+
+def _tiny(cache: Path, *extra: str) -> list[str]:
+    return [
+        "data.preset=tiny", f"data.cache_dir={cache}", "data.batch_size=4", "data.num_workers=0",
+        "+data.progress=false", "encoder=test_tiny", "data.modalities=[rgb,flow]", *extra,
+    ]  # fmt: skip
+
+
+@pytest.mark.e2e
+def test_randomized_world_trains_and_tests_on_the_default_world(two_worlds, tmp_path):
+    import lightning.pytorch as pl
+    import torch
+
+    from egofusion.pipeline import build_datamodule, build_module
+
+    cfg = _compose(_tiny(two_worlds, "data.world=randomized"), tmp_path)
+    assert cfg.data.world == "randomized" and cfg.data.test_world == "default"
+    dm = build_datamodule(cfg)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)  # sequences absent from tiny
+        dm.prepare_data()
+        dm.setup()
+    assert dm.dataset_root.name == "tiny-seed0-randomized"
+    assert dm.test_root.name == "tiny-seed0"
+    for s in dm.train_sequences:
+        assert Path(dm.entries[s].path).parent == two_worlds / "prep"
+    # Each sequence's cache comes from its own world: training from the randomized one, tests
+    # from the default one (the tiny world's own caches are those of the default world).
+    default_dm = build_datamodule(_compose(_tiny(two_worlds), tmp_path))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)
+        default_dm.prepare_data()
+    for s in dm.train_sequences:
+        assert dm.entries[s].path != default_dm.entries[s].path, s
+    for s in dm.test_sequences:
+        assert dm.entries[s].path == default_dm.entries[s].path, s
+    pl.seed_everything(0, workers=True)
+    module = build_module(cfg)
+    torch.set_num_threads(1)
+    trainer = pl.Trainer(
+        accelerator="cpu", devices=1, max_steps=2, limit_train_batches=2, limit_val_batches=1,
+        logger=False, enable_checkpointing=False, enable_progress_bar=False,
+        enable_model_summary=False, num_sanity_val_steps=0,
+    )  # fmt: skip
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)
+        trainer.fit(module, datamodule=dm)
+        assert trainer.global_step == 2
+        assert math.isfinite(float(trainer.callback_metrics["train/loss_epoch"]))
+        trainer.test(module, datamodule=dm, verbose=False)  # on the default world's 09, 10
+    preds = module.test_predictions()
+    assert sorted(preds) == sorted(dm.test_sequences) == ["09", "10"]
+    assert all(np.isfinite(p).all() for p in preds.values())
+
+
+def test_test_world_choices(two_worlds, tmp_path):
+    from egofusion.data.datamodule import SYNTHETIC_WORLDS, EgoMotionDataModule
+
+    assert SYNTHETIC_WORLDS == rz.WORLDS
+    kw = dict(preset="tiny", cache_dir=str(two_worlds), progress=False, num_workers=0)
+    same = EgoMotionDataModule(world="randomized", test_world=None, **kw)
+    assert same.test_world == "randomized" and same.test_root == same.dataset_root
+    assert same.dataset_root.name == "tiny-seed0-randomized"
+    plain = EgoMotionDataModule(**kw)
+    assert plain.test_root == plain.dataset_root and plain.dataset_root.name == "tiny-seed0"
+
+
+def test_bad_data_world_is_a_clear_error(tmp_path):
+    from egofusion.data.datamodule import EgoMotionDataModule
+
+    with pytest.raises(ValueError, match=r"data.world='randomised': expected one of default, rand"):
+        EgoMotionDataModule(preset="tiny", cache_dir=str(tmp_path), world="randomised")
+    with pytest.raises(ValueError, match=r"data.test_world='kitti'"):
+        EgoMotionDataModule(preset="tiny", cache_dir=str(tmp_path), test_world="kitti")
+    assert not (tmp_path / "synthetic").exists()  # refused before any world was generated
+
+
+def test_cache_keys_differ_between_worlds(two_worlds):
+    from egofusion.data.cache_key import cache_key
+    from egofusion.data.frames import PrepConfig
+    from egofusion.data.kitti import open_sequence
+
+    cfg = PrepConfig(flow=False, depth=False)
+    keys = {
+        cache_key(open_sequence(world_dir(two_worlds, "tiny", 0, randomize=r), "00"), cfg)
+        for r in (False, True)
+    }
+    assert len(keys) == 2

@@ -6,6 +6,15 @@ root: null
 # tiny (tests, seconds) | default (CPU main job, 155x47 images) | full (KITTI sizes)
 preset: default
 synth_seed: 0
+# The synthetic world trained on: default, or randomized (domain randomisation, Tobin et al.
+# 2017: each sequence in a drawn look, textures and colours, sun, sky, haze, exposure target,
+# camera gain; same geometry; synth/randomize.py, docs/DATA.md "Randomized world"). It has its
+# own folder (<preset>-seed<seed>-randomized) and caches.
+world: default
+# The world of the test sequences: default, so a model trained on data.world=randomized is
+# scored on the default world's 09 and 10, an appearance it never saw (the transfer domain
+# randomisation is for); randomized scores it in its own world; null = the same as data.world.
+test_world: default
 cache_dir: ${oc.env:EGOFUSION_CACHE,.egofusion_cache}
 # The dissertation's sequences: train on 00-08 without 03, test on 09 and 10 in order. A
 # sequence in both lists stops the run. Test sequences may lack poses/NN.txt (KITTI 11-21):

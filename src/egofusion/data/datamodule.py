@@ -77,6 +77,29 @@ TINY_WINDOW_HINT = (
 )
 
 
+#: The synthetic worlds ``data.world`` and ``data.test_world`` name (synth/randomize.py WORLDS).
+SYNTHETIC_WORLDS = ("default", "randomized")
+
+
+def _check_worlds(source: str, world: str, test_world: str | None) -> tuple[str, str]:
+    """``(world, test_world)``, ``test_world`` None -> ``world``; an unknown name is an error
+    naming the key (checked before any world is generated)."""
+    test_world = world if test_world is None else test_world
+    for key, value in (("data.world", world), ("data.test_world", test_world)):
+        if value not in SYNTHETIC_WORLDS:
+            raise ValueError(
+                f"{key}={value!r}: expected one of {', '.join(SYNTHETIC_WORLDS)} (the synthetic "
+                "world: default, or randomized with a drawn look per sequence; docs/DATA.md, "
+                "'Randomized world')"
+            )
+    if source != "synthetic" and (world, test_world) != ("default", "default"):
+        raise ValueError(
+            f"data.world={world!r}, data.test_world={test_world!r}: only data.source=synthetic "
+            "has other worlds; leave both at default for data.source=" + repr(source)
+        )
+    return str(world), str(test_world)
+
+
 class EgoMotionDataModule(L.LightningDataModule):
     """Train/val/test loaders of egomotion samples from a synthetic world or KITTI.
 
@@ -84,6 +107,11 @@ class EgoMotionDataModule(L.LightningDataModule):
         source: ``"synthetic"`` (generated under ``cache_dir`` on first use) or ``"kitti"``.
         root: KITTI root (``<root>/sequences``, ``<root>/poses``); required for ``"kitti"``.
         preset, synth_seed: synthetic world preset (``tiny``/``default``/``full``) and seed.
+        world: the synthetic world trained on: ``"default"`` or ``"randomized"`` (a drawn look
+            per sequence, :mod:`egofusion.data.synth.randomize`; its own folder and caches).
+        test_world: the synthetic world of the test sequences; default ``"default"``, so a
+            model trained on the randomized world is tested on the default world's look,
+            which it never saw (domain randomisation's question); None: the same as ``world``.
         cache_dir: caches (and the synthetic world) go here.
         train_sequences, test_sequences: requested ids; absent ones are skipped with one warning.
             A sequence in both is an error. Test sequences may lack ``poses/NN.txt``.
@@ -132,6 +160,8 @@ class EgoMotionDataModule(L.LightningDataModule):
         root: str | None = None,
         preset: str | None = "default",
         synth_seed: int = 0,
+        world: str = "default",
+        test_world: str | None = "default",
         cache_dir: str = ".egofusion_cache",
         train_sequences: Sequence[str] = tuple(DEFAULT_TRAIN),
         test_sequences: Sequence[str] = tuple(DEFAULT_TEST),
@@ -198,6 +228,7 @@ class EgoMotionDataModule(L.LightningDataModule):
         self.root = root
         self.preset = preset
         self.synth_seed = synth_seed
+        self.world, self.test_world = _check_worlds(source, world, test_world)
         self.cache_dir = cache_dir
         self.val_fraction = float(val_fraction)
         self.val_split = val_split
@@ -242,6 +273,7 @@ class EgoMotionDataModule(L.LightningDataModule):
         self.prep_config  # noqa: B018 - fail here, not after world generation
 
         self._dataset_root: Path | None = None
+        self._test_root: Path | None = None
         self._presence: tuple[list[str], list[str]] | None = None
         self.entries: dict[str, CacheEntry] = {}
         self.train_sequences: list[str] = []
@@ -295,52 +327,80 @@ class EgoMotionDataModule(L.LightningDataModule):
             self._dataset_root = self._resolve_root()
         return self._dataset_root
 
-    def _resolve_root(self) -> Path:
+    @property
+    def test_root(self) -> Path:
+        """The KITTI-layout root of the test sequences: :attr:`dataset_root`, or the synthetic
+        world ``test_world`` where it differs from ``world`` (generated on first access)."""
+        if self._test_root is None:
+            same = self.source != "synthetic" or self.test_world == self.world
+            self._test_root = self.dataset_root if same else self._resolve_root(self.test_world)
+        return self._test_root
+
+    def _resolve_root(self, world: str | None = None) -> Path:
         if self.source == "synthetic":
             from egofusion.data.synth import ensure_world
 
+            randomize = (self.world if world is None else world) == "randomized"
             return Path(
-                ensure_world(self.cache_dir, self.preset, self.synth_seed, progress=self.progress)
-            )
+                ensure_world(
+                    self.cache_dir, self.preset, self.synth_seed, progress=self.progress,
+                    randomize=randomize,
+                )
+            )  # fmt: skip
         check_kitti_root(self.root)  # again: the folder may have changed since construction
         return Path(self.root).expanduser()  # type: ignore[arg-type]
 
     def _present(self) -> tuple[list[str], list[str]]:
-        """Requested train and test ids found under the root (one warning for the others)."""
+        """Requested train and test ids found under their roots (one warning for the others)."""
         if self._presence is None:
-            self._presence = present_sequences(
-                self.dataset_root, self.train_sequences_requested, self.test_sequences_requested
-            )
+            if self.test_root == self.dataset_root:
+                self._presence = present_sequences(
+                    self.dataset_root, self.train_sequences_requested, self.test_sequences_requested
+                )
+            else:
+                train, _ = present_sequences(self.dataset_root, self.train_sequences_requested, [])
+                _, test = present_sequences(self.test_root, [], self.test_sequences_requested)
+                self._presence = (train, test)
         return self._presence
 
     def _build(self, train: bool, test: bool) -> None:
         """Build or reuse the caches of the present train and/or test sequences."""
-        root = self.dataset_root
+        root, test_root = self.dataset_root, self.test_root
         train_ids, test_ids = self._present()
         if train:
             check_nonempty("train_sequences", train_ids, root, "present")
             check_train_poses(root, train_ids)
         if test:
-            check_nonempty("test_sequences", test_ids, root, "present")
-        self.entries |= build_missing(
-            root,
-            train_ids if train else [],
-            test_ids if test else [],
-            self.entries,
-            self.cache_dir,
-            self.prep_config,
-            self.test_prep_config,
-            missing_modality=self.missing_modality,
-            num_workers=self.prep_workers,
-            progress=self.progress,
+            check_nonempty("test_sequences", test_ids, test_root, "present")
+        # One build over both roots' sequences where they are one (num_workers builds them all
+        # in parallel); else each world's sequences from their own root.
+        parts = (
+            [(root, train_ids if train else [], test_ids if test else [])]
+            if test_root == root
+            else [(root, train_ids if train else [], []), (test_root, [], test_ids if test else [])]
         )
+        for part_root, part_train, part_test in parts:
+            if not part_train and not part_test:
+                continue
+            self.entries |= build_missing(
+                part_root,
+                part_train,
+                part_test,
+                self.entries,
+                self.cache_dir,
+                self.prep_config,
+                self.test_prep_config,
+                missing_modality=self.missing_modality,
+                num_workers=self.prep_workers,
+                progress=self.progress,
+            )
         usable = "usable with data.modalities=" + str(self.modalities)
         if train:
             self.train_sequences = [s for s in train_ids if s in self.entries]
             check_nonempty("train_sequences", self.train_sequences, root, usable)
         if test:
             self.test_sequences = [s for s in test_ids if s in self.entries]
-            check_nonempty("test_sequences", self.test_sequences, root, usable)
+            check_nonempty("test_sequences", self.test_sequences, test_root, usable)
             check_test_windows(self.entries, self.test_sequences, self.window)
 
     def prepare_data(self) -> None:
