@@ -362,7 +362,12 @@ def main_job_table(root: Path, page: Path) -> str:
     with _plain_terminal(), contextlib.redirect_stderr(buffer):
         print_summary(metrics, Path("outputs/<date>/<time>.<microseconds>-<pid>"))
     body = "\n".join(line.rstrip() for line in buffer.getvalue().splitlines())
-    return f"```\n{body}\n```"
+    source = (RESULTS / folder / "report.md").as_posix()
+    column = _arm_columns(_summary_csv(root, folder))[0]
+    return (
+        f"```\n{body}\n```\n\n*The mean rows of the {column}={arm} arm in `{source}`, printed by "
+        f"`egofusion.pipeline.console.print_summary`.*"
+    )
 
 
 def fresh_clone(root: Path, page: Path) -> str:
