@@ -14,7 +14,9 @@ from pathlib import Path
 import pytest
 
 from egofusion.report import docs_tables
-from egofusion.report.docs_tables import README, REPO, STUDIES_MD, check, write
+from egofusion.report.docs_tables import README, STUDIES_MD, check, write
+
+REPO = Path(__file__).resolve().parents[1]  # this checkout, wherever the package is installed
 
 
 def _problems(root: Path) -> str:
