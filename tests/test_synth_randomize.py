@@ -282,6 +282,13 @@ def test_randomized_world_trains_and_tests_on_the_default_world(two_worlds, tmp_
     preds = module.test_predictions()
     assert sorted(preds) == sorted(dm.test_sequences) == ["09", "10"]
     assert all(np.isfinite(p).all() for p in preds.values())
+    # The run's data digest covers each world's own files.
+    from egofusion.pipeline.summary import run_provenance
+    from egofusion.provenance import content_digest
+
+    digest = run_provenance(cfg, dm, 0.0)["data_digest"]
+    assert digest["worlds"]["test"] == content_digest(dm.test_root, dm.test_sequences)
+    assert digest["worlds"]["train"]["sequences"] == sorted(dm.train_sequences)
 
 
 def test_test_world_choices(two_worlds, tmp_path):

@@ -192,7 +192,7 @@ def accuracy_study(
     gts: dict[str, np.ndarray] = {}
     timing: list[Mapping[str, np.ndarray]] = []
     for seq_id in dm.test_sequences:
-        seq = open_sequence(dm.dataset_root, seq_id)
+        seq = open_sequence(getattr(dm, "test_root", dm.dataset_root), seq_id)  # data.test_world
         pairs = [f for _, f in FramePreprocessor(seq, meta).pairs(stop=max_frames)]
         gts[seq_id] = np.asarray(seq.poses)[: len(pairs) + 1]
         timing.extend(pairs[: max(0, timing_frames - len(timing))])

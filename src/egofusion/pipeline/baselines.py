@@ -29,7 +29,8 @@ def _kiss_icp(datamodule, cache_dir: Path) -> dict[str, np.ndarray]:
 
     out = {}
     for seq in datamodule.test_sequences:
-        sequence = open_sequence(datamodule.dataset_root, seq, require_poses=False)
+        root = getattr(datamodule, "test_root", datamodule.dataset_root)  # data.test_world's
+        sequence = open_sequence(root, seq, require_poses=False)
         if not sequence.has_velodyne:
             log.warning("kiss_icp: sequence %s has no velodyne scans; skipped", seq)
             continue

@@ -53,6 +53,27 @@ def tested_checkpoint(trainer, module, ckpt_path: str | None) -> dict[str, Any]:
 _VAL_KEYS = ("rpe_trans", "rpe_rot", "score")
 
 
+def _two_world_digest(datamodule, root, test_root, memo_dir) -> dict[str, Any]:
+    """The data digest of a run that trains in one synthetic world and tests in another
+    (``data.world`` != ``data.test_world``): each world's digest, and one sha256 over both."""
+    import hashlib
+
+    from egofusion.provenance import content_digest
+
+    parts = {
+        "train": content_digest(root, datamodule.train_sequences, memo_dir=memo_dir),
+        "test": content_digest(test_root, datamodule.test_sequences, memo_dir=memo_dir),
+    }
+    both = hashlib.sha256((parts["train"]["sha256"] + parts["test"]["sha256"]).encode())
+    return {
+        "sha256": both.hexdigest(),
+        "files": sum(d["files"] for d in parts.values()),
+        "bytes": sum(d["bytes"] for d in parts.values()),
+        "sequences": sorted([*datamodule.train_sequences, *datamodule.test_sequences]),
+        "worlds": parts,
+    }
+
+
 def run_provenance(cfg, datamodule, started: float) -> dict[str, Any]:
     """The run's provenance block (:func:`egofusion.provenance.provenance`): commit, command and
     the job's overrides, a hash of the resolved config, the content digest of the sequences the
@@ -65,7 +86,10 @@ def run_provenance(cfg, datamodule, started: float) -> dict[str, Any]:
     config.pop("hydra", None)
     digest = None
     root = getattr(datamodule, "dataset_root", None)
-    if root is not None:
+    test_root = getattr(datamodule, "test_root", root)
+    if root is not None and test_root != root:
+        digest = _two_world_digest(datamodule, root, test_root, cfg.data.get("cache_dir"))
+    elif root is not None:
         seqs = list(dict.fromkeys([*datamodule.train_sequences, *datamodule.test_sequences]))
         digest = content_digest(root, seqs, memo_dir=cfg.data.get("cache_dir"))
     block = provenance(started=started, config=config, data_digest=digest)
