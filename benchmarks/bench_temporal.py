@@ -14,7 +14,9 @@ at the CPU preset's crop (27x144), on random batches, one torch thread:
 
 Arms are interleaved repetition by repetition (load on the machine weighs on all alike);
 reported: the median step ms with its range, ms per pair, and each temporal arm's step over
-``none_b60``'s (paired per repetition). The CPU model heads the output.
+``none_b60``'s (paired per repetition). ``temporal_layers_only`` times the wrapper's own
+layers (forward + backward on (12, 5, F) features) apart, since on a loaded machine their few
+milliseconds drown in the encoders' spread. The CPU model heads the output.
 """
 
 from __future__ import annotations
@@ -60,6 +62,33 @@ def build(arm: str, stage):
         batch = window_batch(BATCH, WINDOW, HW)
     model.train()
     return model, optimizer_factory()(params=model.parameters()), batch
+
+
+def layers_ms(kind: str, stage, repeats: int, steps: int = 20) -> list[float]:
+    """Forward + backward of the temporal layers alone (LayerNorm, projections, GRU or
+    Transformer) on a window batch's fused features (12, 5, F): what the wrapper adds to the
+    per-pair model's step, without the encoders' noise."""
+    import torch
+
+    from egofusion.models.temporal import TemporalFusion
+
+    model = TemporalFusion(copy.deepcopy(stage), window=WINDOW, **temporal_arguments(kind))
+    model.train()
+    feats = torch.randn(BATCH, WINDOW, stage.in_features, requires_grad=True)
+
+    def once() -> None:
+        ctx = model._context(model.in_proj(feats))
+        (feats + model.out_proj(model.dropout(ctx))).square().mean().backward()
+
+    for _ in range(3):
+        once()
+    out = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            once()
+        out.append(1e3 * (time.perf_counter() - t0) / steps)
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -120,6 +149,9 @@ def main(argv: list[str] | None = None) -> int:
             **spread("step_over_none_b60", paired_ratios(ms, base)),
             "step_ms_per_repeat": [round(x, 1) for x in ms],
         }
+    result["temporal_layers_only"] = {
+        k: spread("fwd_bwd_ms", layers_ms(k, stage, a.repeats)) for k in ("gru", "transformer")
+    }
     result["provenance"] = provenance(started=started)
     text = json.dumps(result, indent=1, default=float)
     if a.json:
@@ -131,6 +163,12 @@ def main(argv: list[str] | None = None) -> int:
             f"{arm:12s} {v['step_ms']:8.1f} ms [{v['step_ms_min']:.1f} .. {v['step_ms_max']:.1f}]"
             f"  {v['ms_per_pair']:6.2f} ms/pair  x{v['step_over_none_b60']:.3f} of none_b60"
             f"  {v['parameters'] / 1e6:.2f} M params",
+            file=sys.stderr,
+        )
+    for kind, v in result["temporal_layers_only"].items():
+        print(
+            f"{kind:12s} temporal layers alone: {v['fwd_bwd_ms']:.2f} ms "
+            f"[{v['fwd_bwd_ms_min']:.2f} .. {v['fwd_bwd_ms_max']:.2f}] forward + backward",
             file=sys.stderr,
         )
     return 0

@@ -123,6 +123,7 @@ def _tiny(tiny_overrides, cache_dir: Path, run_dir: Path, *extra: str) -> list[s
     return [*base, "encoder=test_tiny", "evaluation.baselines=[mean_motion]", *extra]
 
 
+@pytest.mark.e2e
 def test_the_temporal_group_composes(compose, tmp_path):
     from egofusion.pipeline import build_network
 
@@ -171,6 +172,7 @@ class _OffsetNet(nn.Module):
         return PoseOutput(pose=target + offset + 0 * self.unused)
 
 
+@pytest.mark.e2e
 def test_validation_counts_each_pair_once(tiny_cache_dir, tmp_path, tiny_overrides, compose):
     """Validation windows start at every pair, so a pair sits in up to T of them; val/rpe_trans
     is the mean over distinct pairs, not over (window, position)."""
@@ -219,13 +221,16 @@ def test_writes(monkeypatch):
     from egofusion.training.module import EgomotionModule
 
     writes: Counter = Counter()
+    last: dict = {}  # (sequence, frame) -> the latest window's prediction of that pair
     read: dict = {}
     test_step, predictions = EgomotionModule.test_step, EgomotionModule.test_predictions
 
     def counting_step(self, batch, batch_idx):
-        T = batch["target"].shape[1]
-        for s, f in zip(batch["sequence"], batch["frame"].tolist(), strict=True):
-            writes.update((s, f + k) for k in range(T))
+        pose = self(batch).pose.detach().float().numpy()  # (B, T, 3), eval mode: deterministic
+        for b, (s, f) in enumerate(zip(batch["sequence"], batch["frame"].tolist(), strict=True)):
+            for k in range(pose.shape[1]):
+                writes[(s, f + k)] += 1
+                last[(s, f + k)] = pose[b, k]
         return test_step(self, batch, batch_idx)
 
     def reading(self):
@@ -234,9 +239,10 @@ def test_writes(monkeypatch):
 
     monkeypatch.setattr(EgomotionModule, "test_step", counting_step)
     monkeypatch.setattr(EgomotionModule, "test_predictions", reading)
-    return writes, read
+    return writes, last, read
 
 
+@pytest.mark.e2e
 @pytest.mark.parametrize(
     "kind, window",
     [("gru", 2), pytest.param("transformer", 3, marks=pytest.mark.slow)],
@@ -258,7 +264,7 @@ def test_tiny_training_predicts_every_test_pair_once(
         output_dir=tmp_path,
     )
     assert math.isfinite(train(cfg))
-    writes, read = test_writes
+    writes, last, read = test_writes
     metrics = json.loads((tmp_path / "metrics.json").read_text())["fusion"]
     for seq in ("09", "10"):
         sequence = open_sequence(tiny_world, seq)
@@ -273,6 +279,9 @@ def test_tiny_training_predicts_every_test_pair_once(
         assert [f for f, c in sorted(written.items()) if c > 1] == twice, written
         assert all(c <= 2 for c in written.values())
         assert read[seq].shape == (n_pairs, 3) and np.isfinite(read[seq]).all()
+        # An overlapped pair keeps the later window's prediction.
+        expected = np.stack([last[(seq, f)] for f in range(n_pairs)])
+        np.testing.assert_allclose(read[seq], expected, rtol=1e-5, atol=1e-6)
         rows = np.loadtxt(tmp_path / "predictions" / f"{seq}.txt", ndmin=2)
         assert rows.shape == (n_pairs + 1, 12)
         # The metrics are the mean over those pairs, each once.
@@ -282,6 +291,7 @@ def test_tiny_training_predicts_every_test_pair_once(
         assert metrics[seq]["rpe_rot"] == pytest.approx(rot.mean().item(), rel=1e-3)
 
 
+@pytest.mark.e2e
 @pytest.mark.slow
 def test_eval_rebuilds_a_temporal_checkpoint(
     tiny_cache_dir, tmp_path, tiny_overrides, compose, run_train

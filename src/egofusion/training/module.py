@@ -279,7 +279,10 @@ class EgomotionModule(pl.LightningModule):
             batch["frame"].cpu() if torch.is_tensor(batch["frame"]) else batch["frame"]
         )
         sequences = batch["sequence"]
-        if pose.ndim == 3:  # sequence model: (B, T, 3), "frame" is the window's first frame
+        # Window model: (B, T, 3), "frame" is the window's first frame. A pair in two windows
+        # (the last one of a sequence overlaps) keeps the later window's prediction, so every
+        # test pair has one.
+        if pose.ndim == 3:
             for b in range(pose.shape[0]):
                 for k in range(pose.shape[1]):
                     self._test_predictions[sequences[b]][int(frames[b]) + k] = pose[b, k]
