@@ -308,7 +308,22 @@ def main(argv: Sequence[str] | None = None) -> int:
     work = args.pool.parent / "reports"
     for study in names:
         _report(study, args.pool, args.out, work, args.dry_run, log, seeds)
+    _refresh_docs(args.out, args.dry_run, log)
     return 0
+
+
+def _refresh_docs(out: Path, dry: bool, log) -> None:
+    """Where the reports went into a checkout's docs/results/, rewrite the README and docs
+    tables generated from them (egofusion.report.docs_tables), so that no page quotes an old
+    figure."""
+    repo = out.resolve().parent.parent
+    if out.resolve() != (repo / "docs" / "results") or not (repo / "README.md").is_file():
+        return
+    log(f"docs: python -m egofusion.report.docs_tables --write --root {repo}")
+    if not dry:
+        from egofusion.report.docs_tables import main as docs_main
+
+        docs_main(["--write", "--root", str(repo)])
 
 
 if __name__ == "__main__":
