@@ -267,13 +267,16 @@ def contact_sheet(
     scale: float = 0.25,
     frame: int = 0,
 ) -> None:
-    """A PNG of ``frame`` of each sequence in the default world (left) and the randomized one
+    """A PNG (``out``) of ``frame`` of each sequence in the default world (left) and the randomized one
     (right), rendered at image ``scale`` (docs/figures/randomized_world.png). Renders the one
     frame only (a few seconds a sequence), nothing is written but the picture."""
+    import io
+
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from PIL import Image
 
     from egofusion.data.synth.presets import get_preset
     from egofusion.data.synth.world import build_sequence
@@ -295,5 +298,8 @@ def contact_sheet(
             )  # fmt: skip
             ax.set_title(title, fontsize=7)
     fig.tight_layout()
-    fig.savefig(out, dpi=110)
+    buf = io.BytesIO()
+    fig.savefig(buf, dpi=110)
     plt.close(fig)
+    # A 256-colour palette: a third of the bytes of the true-colour PNG, no visible loss here.
+    Image.open(buf).convert("RGB").quantize(256).save(out, optimize=True)
