@@ -3,7 +3,8 @@ odometry layout, so the whole platform runs (and is tested) without the real dat
 
 Stages, one file each: presets -> trajectory -> scene (+ textures) -> rig + render (+ sensors:
 the LiDAR, camera and IMU noise models; imu: the 100 Hz IMU from the trajectory) -> world
-(generate_world / ensure_world) -> cli (``egofusion-synth``).
+(generate_world / ensure_world) -> cli (``egofusion-synth``). randomize re-dresses a sequence in
+a drawn look (the randomized world: ``--randomize``, ``data.world=randomized``).
 """
 
 from egofusion.data.synth.presets import PRESETS, SynthPreset, get_preset
