@@ -23,10 +23,13 @@ from egofusion.data.synth.textures import Material
 # sha256 of the uint8 pixels of frame 0 of the default tiny world's sequence 00 (seed 0), by
 # SYNTH_VERSION, recorded from the code before the randomized world existed (commit fc24198).
 # A deliberate change of the default world bumps SYNTH_VERSION: record its new hash here.
+# Float bytes depend on the numpy and Embree builds: under other versions than these the
+# comparison is skipped (as in test_modality_golden).
 DEFAULT_FRAME0_SHA256 = {
     4: "7e887197ecfdde6b1c50e4df23f6dd65959a8df875512b752d231f19d0a47ac1",
     5: "7e887197ecfdde6b1c50e4df23f6dd65959a8df875512b752d231f19d0a47ac1",  # + IMU files only
 }
+RECORDED_WITH = {"numpy": "2.4.6", "embreex": "4.4.0.post1", "trimesh": "5.2.5"}
 
 
 def _files(root: Path) -> dict[str, bytes]:
@@ -90,9 +93,14 @@ def test_bad_world_name_is_a_clear_error():
 
 def test_default_world_is_unchanged():
     """The default world's pixels are those of the code before the randomized world."""
+    from importlib.metadata import version
+
     want = DEFAULT_FRAME0_SHA256.get(synth_world.SYNTH_VERSION)
     if want is None:
         pytest.skip(f"no recorded hash for SYNTH_VERSION {synth_world.SYNTH_VERSION}")
+    have = {p: version(p) for p in RECORDED_WITH}
+    if have != RECORDED_WITH:
+        pytest.skip(f"hash recorded with {RECORDED_WITH}, running {have}")
     w = build_sequence("00", "tiny", 0)
     assert w.appearance is None
     image, _ = w.renderer.render_camera(0)
