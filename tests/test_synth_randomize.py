@@ -114,8 +114,10 @@ def test_default_world_is_unchanged():
 def test_randomized_world_is_deterministic_recorded_and_its_own(tmp_path):
     from egofusion.data.synth.cli import main
 
-    a = generate_world(tmp_path / "a", "tiny", 0, ["00", "09"], progress=False, randomize=True)
-    # The command line writes the same world, byte for byte.
+    a = generate_world(
+        tmp_path / "a", "tiny", 0, ["00", "09"], progress=False, randomize=True, workers=2
+    )
+    # The command line (one process) writes the same world, byte for byte.
     assert main(["--preset", "tiny", "--out", str(tmp_path / "b"), "--sequences", "00,09",
                  "--no-progress", "--randomize"]) == 0  # fmt: skip
     fa, fb = _files(a), _files(tmp_path / "b")
@@ -304,9 +306,12 @@ def test_test_world_choices(two_worlds, tmp_path):
 
     assert SYNTHETIC_WORLDS == rz.WORLDS
     kw = dict(preset="tiny", cache_dir=str(two_worlds), progress=False, num_workers=0)
+    manifest = world_dir(two_worlds, "tiny", 0, randomize=True) / synth_world.MANIFEST
+    stamp = manifest.stat().st_mtime_ns
     same = EgoMotionDataModule(world="randomized", test_world=None, **kw)
     assert same.test_world == "randomized" and same.test_root == same.dataset_root
     assert same.dataset_root.name == "tiny-seed0-randomized"
+    assert manifest.stat().st_mtime_ns == stamp  # the complete world is reused, not rebuilt
     plain = EgoMotionDataModule(**kw)
     assert plain.test_root == plain.dataset_root and plain.dataset_root.name == "tiny-seed0"
 
