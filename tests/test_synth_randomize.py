@@ -263,6 +263,7 @@ def test_randomized_world_trains_and_tests_on_the_default_world(two_worlds, tmp_
         dm.setup()
     assert dm.dataset_root.name == "tiny-seed0-randomized"
     assert dm.test_root.name == "tiny-seed0"
+    assert "synthetic:tiny world=randomized test_world=default" in dm.describe()
     for s in dm.train_sequences:
         assert Path(dm.entries[s].path).parent == two_worlds / "prep"
     # Each sequence's cache comes from its own world: training from the randomized one, tests

@@ -83,6 +83,9 @@ def describe(dm: Any) -> str:
         return f"EgoMotionDataModule(source={dm.source}, not set up)"
     w, h = dm.image_size
     where = f"{dm.source}:{dm.preset}" if dm.source == "synthetic" else str(dm.root)
+    worlds = (getattr(dm, "world", "default"), getattr(dm, "test_world", "default"))
+    if dm.source == "synthetic" and worlds != ("default", "default"):  # data.world, test_world
+        where += f" world={worlds[0]} test_world={worlds[1]}"
     lines = [
         f"EgoMotionDataModule {where} modalities={dm.modalities} input {w}x{h} "
         f"window={dm.window} pair_rgb={dm.pair_rgb} batch={dm.batch_size} "
