@@ -174,8 +174,9 @@ class _OffsetNet(nn.Module):
 
 @pytest.mark.e2e
 def test_validation_counts_each_pair_once(tiny_cache_dir, tmp_path, tiny_overrides, compose):
-    """Validation windows start at every pair, so a pair sits in up to T of them; val/rpe_trans
-    is the mean over distinct pairs, not over (window, position)."""
+    """Validation windows are consecutive, plus one ending at each block's end, so a pair near
+    the end sits in two of them; val/rpe_trans is the mean over distinct pairs, not over
+    (window, position)."""
     import lightning.pytorch as pl
 
     from egofusion.pipeline import build_datamodule, build_module
@@ -187,9 +188,9 @@ def test_validation_counts_each_pair_once(tiny_cache_dir, tmp_path, tiny_overrid
             tiny_cache_dir,
             tmp_path,
             "temporal=gru",
-            "data.window=2",
-            # One validation block of about half a sequence: longer than a window, so its
-            # stride-1 windows overlap (the tiny preset's default blocks are one window each).
+            "data.window=3",
+            # One validation block of about half a sequence: longer than a window and not a
+            # multiple of it, so its last window overlaps the one before.
             "data.val_fraction=0.5",
             "data.val_blocks=1",
         ),
@@ -330,3 +331,24 @@ def test_eval_rebuilds_a_temporal_checkpoint(
     for seq in ("09", "10"):
         assert evaluated[seq]["rpe_trans"] == pytest.approx(trained[seq]["rpe_trans"], rel=1e-6)
     assert (out / "robustness.json").is_file()
+
+
+def test_temporal_epochs_see_each_training_pair_once(
+    tiny_cache_dir, tmp_path, tiny_overrides, compose
+):
+    """temporal=gru strides its training windows by data.window (an epoch sees each pair once,
+    as temporal=none's does); DeepVO keeps a window at every pair (data.window_stride=null)."""
+    from egofusion.pipeline import build_datamodule
+
+    def starts(*extra: str) -> list[int]:
+        cfg = compose(_tiny(tiny_overrides, tiny_cache_dir, tmp_path, *extra), output_dir=tmp_path)
+        dm = build_datamodule(cfg)
+        dm.setup("fit")
+        ds = dm.train_dataset
+        return [ds.frame_dataset.indices[w[0]] for w in ds.windows], ds.stride
+
+    split = ("data.window=2", "data.val_fraction=0.2", "data.val_blocks=1")
+    gru, gru_stride = starts("temporal=gru", *split)
+    deepvo, deepvo_stride = starts("fusion=deepvo", *split)
+    assert (gru_stride, deepvo_stride) == (2, 1)
+    assert set(gru) < set(deepvo) and len(deepvo) >= 2 * len(gru) - 2 * 8  # 8 training seqs

@@ -60,6 +60,11 @@ missing_modality: skip
 max_frames_per_sequence: null
 # Samples per item: frame models use 1; fusion=deepvo sets 5 (and its fusion.window follows).
 window: 1
+# Frames between the starts of training windows: null = 1 (a window at every pair, as DeepVO
+# trains: each pair T times an epoch); temporal=gru|transformer set data.window, so an epoch
+# sees each pair once, as the per-pair model's does. Validation and test windows never overlap
+# but at a run's end.
+window_stride: null
 # Serve frame t+1 as "rgb_next" (fusion=deepvo sets it; implied by modalities=[rgb]).
 pair_rgb: false
 seed: ${seed}

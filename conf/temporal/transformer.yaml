@@ -20,3 +20,5 @@ fusion:
     causal: false
 data:
   window: 5
+  # One window per data.window pairs: an epoch sees each pair once (as temporal=none).
+  window_stride: ${data.window}

@@ -138,6 +138,9 @@ class EgoMotionDataModule(L.LightningDataModule):
         color_jitter: deprecated alias of ``augment["rgb"]`` (ColorJitter strengths); where it
             changes the arm's rgb, the arm is recorded as ``custom``.
         window: samples per item (>1: :class:`SequenceWindowDataset`, tensors ``(T, ...)``).
+        window_stride: frames between the starts of training windows (None: 1, a window at
+            every pair, as DeepVO trains; ``window``: each pair once per epoch, the per-pair
+            model's epoch). Validation and test windows are consecutive (stride ``window``).
         pair_rgb: add ``"rgb_next"`` (frame t+1) to samples (DeepVO, RGB-only).
         missing_modality: a sequence lacking depth is ``"skip"``-ped (warning) or an ``"error"``.
         seed: split, shuffling and worker seeds.
@@ -182,6 +185,7 @@ class EgoMotionDataModule(L.LightningDataModule):
         color_jitter: dict[str, float] | None = None,
         augment: Mapping[str, Any] | None = None,
         window: int = 1,
+        window_stride: int | None = None,
         pair_rgb: bool = False,
         missing_modality: Literal["skip", "error"] = "skip",
         seed: int = 0,
@@ -254,6 +258,9 @@ class EgoMotionDataModule(L.LightningDataModule):
         self.augment = resolve_augment(augment, color_jitter)
         self.color_jitter = self.augment.get("rgb")
         self.window = window
+        if window_stride is not None and int(window_stride) < 1:
+            raise ValueError(f"data.window_stride={window_stride}: must be >= 1 (or null: 1)")
+        self.window_stride = 1 if window_stride is None else int(window_stride)
         # RGB alone carries no motion: the RGB-only arm reads the pair t, t+1 (issue 10); so
         # does any lone image modality that declares a next frame.
         alone = get_modality(self.modalities[0]) if len(self.modalities) == 1 else None
@@ -477,13 +484,15 @@ class EgoMotionDataModule(L.LightningDataModule):
         if self.window == 1:
             return ds
         if train_like:
-            return SequenceWindowDataset(ds, self.window, stride=1)
+            return SequenceWindowDataset(ds, self.window, stride=self.window_stride)
+        # Validation and test: consecutive windows, plus one ending at each run's end, so every
+        # pair is predicted (the module weights a pair in two windows by 1/2, window_pair_counts).
         return SequenceWindowDataset(ds, self.window, stride=self.window, cover_end=True)
 
     def _setup_fit(self) -> None:
         self._split()
         train = self._wrap(self._frames(self.splits["train"], True), True)
-        val = self._wrap(self._frames(self.splits["val"], False), True)
+        val = self._wrap(self._frames(self.splits["val"], False), False)
         empty = [
             n
             for n, ds, need in (
