@@ -15,6 +15,8 @@ GROUPS = [
     "data",
     "encoder",
     "fusion",
+    "temporal",
+    "augment",
     "head",
     "loss",
     "callbacks",

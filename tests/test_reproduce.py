@@ -27,7 +27,7 @@ def test_shared_arms_are_one_set_of_runs():
     assert aug[1][:2] == ["augment=strong", "seed=3"] and "degrade_scales=[1,2]" in aug[1]
     # The default arm is one set of runs in every study that has it.
     both = reproduce.plan(["augmentation", "imu", "temporal", "optimizer"])
-    assert len(both) == 3 + 3 * (2 + 2 + 2 + 1)
+    assert len(both) == 3 + 3 * (3 + 2 + 2 + 1)  # augmentation: none, strong, randomized world
 
 
 def test_list_and_dry_run_name_every_folder(capsys, tmp_path):

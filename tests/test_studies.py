@@ -11,10 +11,19 @@ import pytest
 
 pytestmark = pytest.mark.slow
 
-# fusion_vs_deepvo is left out: DeepVO's 5-pair windows don't fit the tiny preset's 10-frame
-# sequences and a shorter window would be applied to both arms; tests/test_configs.py composes
-# it and tests/test_deepvo_e2e.py runs DeepVO end to end.
-STUDIES = {"optimizer": 2, "batch_size": 3, "fusion": 3, "modality": 3, "precision": 2}
+# fusion_vs_deepvo and temporal are left out: their 5-pair windows don't fit the tiny preset's
+# 10-frame sequences and a shorter window would be applied to every arm (the per-pair arm takes
+# none); tests/test_configs.py composes them, tests/test_deepvo_e2e.py and
+# tests/test_temporal.py run them end to end.
+STUDIES = {
+    "optimizer": 2,
+    "batch_size": 3,
+    "fusion": 3,
+    "modality": 3,
+    "precision": 2,
+    "augmentation": 3,
+    "imu": 3,
+}
 
 
 def study_overrides(cache_dir, sweep_dir, study, tiny_overrides):

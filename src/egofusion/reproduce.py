@@ -45,6 +45,7 @@ DEFAULTS: dict[str, str] = {
     "augment": "dissertation",
     "temporal": "none",
     "data.modalities": "[rgb,flow,depth]",
+    "data.world": "default",
 }
 #: The four degradations of the dissertation's Table 4.3.
 TABLE_4_3 = "degrade=[brightness_contrast,noise,blur,depth_noise]"
@@ -87,10 +88,11 @@ STUDIES: dict[str, Study] = {
         note="the default model (its runs shared) under the four degradations of Table 4.3",
     ),
     "augmentation": Study(
-        _arms("augment", ("none", "dissertation", "strong")),
-        group_by="augment",
+        # the fourth arm trains on the randomized world and tests on the default world's 09/10
+        (*_arms("augment", ("none", "dissertation", "strong")), {"data.world": "randomized"}),
         evaluate=(TABLE_4_3, "degrade_scales=[1,2]"),
-        note="training augmentation, each arm under Table 4.3's degradations at 1x and 2x",
+        note="training augmentation and the randomized world, each arm under Table 4.3's "
+        "degradations at 1x and 2x",
     ),
     "deepvo_augmentation": Study(
         ({"fusion": "deepvo"}, {"fusion": "deepvo", "augment": "strong"}),
