@@ -277,7 +277,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     names = list(STUDIES) if "all" in asked else asked
 
     def log(msg: str) -> None:
-        print(f"[egofusion-reproduce {time.strftime('%H:%M:%S')}] {msg}", flush=True)
+        # one write per line: lanes log from threads, and print's two writes would interleave
+        sys.stdout.write(f"[egofusion-reproduce {time.strftime('%H:%M:%S')}] {msg}\n")
+        sys.stdout.flush()
 
     if args.list or not names:
         for study, s in STUDIES.items():
