@@ -51,6 +51,10 @@ def run_hparams(cfg: DictConfig) -> dict[str, Any]:
         "fusion": choices.get("fusion") or _short(cfg.fusion.get("_target_")),
         "encoder": choices.get("encoder") or str(cfg.encoder.get("name", "")),
         "modalities": ",".join(cfg.data.modalities),
+        "temporal": choices.get("temporal")
+        or ("none" if "temporal" not in cfg.fusion else "custom"),
+        "augment": choices.get("augment") or str((cfg.get("augment") or {}).get("name", "")),
+        "world": str(cfg.data.get("world") or "default"),
         "optimizer": choices.get("optimizer") or _short(cfg.optimizer.get("_target_")),
         "lr": float(cfg.optimizer.lr),
         "weight_decay": float(cfg.optimizer.get("weight_decay", 0.0) or 0.0),
