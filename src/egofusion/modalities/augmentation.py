@@ -24,7 +24,7 @@ Pure Python at import (torch inside the functions), as the rest of ``modalities/
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 __all__ = [
@@ -127,6 +127,34 @@ def check_p(where: str, value: Any) -> float:
     if not 0.0 <= p <= 1.0:
         raise ValueError(f"{where}={value!r}: expected a probability in [0, 1]")
     return p
+
+
+def checked_steps(
+    where: str,
+    params: Mapping[str, Any],
+    table: Mapping[str, Sequence[str]],
+    limits: Callable[[str, str], tuple[float, Sequence[float]]],
+) -> dict[str, dict[str, Any]]:
+    """The optional steps of a modality's parameters, checked: name -> ``{"p": p, key: (low,
+    high)}``. ``table`` maps a step to its keys (``p`` first, then its ranges); ``limits(step,
+    key)`` gives a range's upper bound and its default. A step left out, or at ``p`` 0, is
+    absent. Draws nothing: the caller draws in the table's order."""
+    out: dict[str, dict[str, Any]] = {}
+    for name, keys in table.items():
+        node = params.get(name)
+        if node is None:
+            continue
+        at = f"{where}.{name}"
+        if not isinstance(node, Mapping):
+            raise ValueError(f"{at}={node!r}: expected a mapping of {list(keys)}")
+        check_keys(at, node, keys)
+        step: dict[str, Any] = {"p": check_p(f"{at}.p", node.get("p", 1.0))}
+        for key in keys[1:]:
+            hi, default = limits(name, key)
+            step[key] = check_range(f"{at}.{key}", node.get(key, default), 0.0, hi)
+        if step["p"] > 0:
+            out[name] = step
+    return out
 
 
 def uniform(lo: float, hi: float) -> float:

@@ -22,8 +22,7 @@ import numpy as np
 
 from egofusion.modalities.augmentation import (
     check_keys,
-    check_p,
-    check_range,
+    checked_steps,
     coin,
     field_generator,
     uniform,
@@ -97,22 +96,16 @@ def depth_augmentation(params: Mapping[str, Any]) -> Callable[[Any], Any]:
     noise come from one generator per draw: each frame of a window gets its own field.
     """
     check_keys("augment.depth", params, DEPTH_AUGMENT_KEYS)
+    steps = checked_steps(
+        "augment.depth",
+        params,
+        DEPTH_AUGMENT_KEYS,
+        lambda step, key: (1.0 if key == "share" else 1e3, [0.0, 0.0]),
+    )
     drawn: dict[str, Any] = {}
-    for name, keys in DEPTH_AUGMENT_KEYS.items():
-        node = params.get(name)
-        if node is None:
-            continue
-        where = f"augment.depth.{name}"
-        if not isinstance(node, Mapping):
-            raise ValueError(f"{where}={node!r}: expected a mapping of {list(keys)}")
-        check_keys(where, node, keys)
-        p = check_p(f"{where}.p", node.get("p", 1.0))
-        ranges = [
-            check_range(f"{where}.{k}", node.get(k, [0.0, 0.0]), 0.0, 1.0 if k == "share" else 1e3)
-            for k in keys[1:]
-        ]
-        if p > 0 and coin(p):
-            drawn[name] = [uniform(*r) for r in ranges]
+    for name, step in steps.items():
+        if coin(step["p"]):
+            drawn[name] = [uniform(*step[k]) for k in DEPTH_AUGMENT_KEYS[name][1:]]
     if not drawn:
         return lambda d: d
     gen = field_generator()

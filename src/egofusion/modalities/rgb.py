@@ -16,8 +16,7 @@ from typing import Any
 from egofusion.modalities.augmentation import (
     DISSERTATION_JITTER,
     check_keys,
-    check_p,
-    check_range,
+    checked_steps,
     coin,
     field_generator,
     uniform,
@@ -81,25 +80,14 @@ def color_jitter(params: Mapping[str, float]) -> Callable[[Any], Any]:
     return apply
 
 
+def _limits(step: str, key: str) -> tuple[float, list[float]]:
+    """A range's upper bound and default: noise std in [0, 1] (default off), factors >= 0."""
+    return (1.0, [0.0, 0.0]) if step == "noise" else (float("inf"), [1.0, 1.0])
+
+
 def _steps(params: Mapping[str, Any]) -> dict[str, dict[str, Any]]:
     """The optional steps of ``params``, checked: name -> {p, ranges}; absent or p 0: none."""
-    out: dict[str, dict[str, Any]] = {}
-    for name, keys in _STEPS.items():
-        node = params.get(name)
-        if node is None:
-            continue
-        where = f"augment.rgb.{name}"
-        if not isinstance(node, Mapping):
-            raise ValueError(f"{where}={node!r}: expected a mapping of {list(keys)}")
-        check_keys(where, node, keys)
-        step: dict[str, Any] = {"p": check_p(f"{where}.p", node.get("p", 1.0))}
-        for key in keys[1:]:
-            hi = 1.0 if name == "noise" else float("inf")
-            default = [0.0, 0.0] if name == "noise" else [1.0, 1.0]
-            step[key] = check_range(f"{where}.{key}", node.get(key, default), 0.0, hi)
-        if step["p"] > 0:
-            out[name] = step
-    return out
+    return checked_steps("augment.rgb", params, _STEPS, _limits)
 
 
 def photometric(params: Mapping[str, Any]) -> Callable[[Any], Any]:
