@@ -58,6 +58,7 @@ from egofusion.data.kitti_writers import (
 )
 
 __all__ = [
+    "parse_sequences",
     "KittiFormatError",
     "NoVelodyneError",
     "MissingLidarWarning",
@@ -88,6 +89,27 @@ PathLike = str | os.PathLike
 
 # Sequence folders: two or more digits (KITTI's 00-21, and a user's own recordings: 22, 100).
 _SEQ_RE = re.compile(r"^\d{2,}$")
+
+
+def parse_sequences(spec: str | Iterable[str] | None) -> list[str] | None:
+    """``"00-10"``, ``"00,04,09"`` or a list -> sorted two-digit ids (None passes through)."""
+    if spec is None:
+        return None
+    parts = spec.split(",") if isinstance(spec, str) else list(spec)
+    out: set[str] = set()
+    for part in parts:
+        part = str(part).strip()
+        if not part:
+            continue
+        try:
+            if "-" in part:
+                a, b = part.split("-", 1)
+                out.update(f"{k:02d}" for k in range(int(a), int(b) + 1))
+            else:
+                out.add(f"{int(part):02d}")
+        except ValueError:
+            raise ValueError(f"bad sequence spec {part!r}; use e.g. 00-10 or 00,04,09") from None
+    return sorted(out)
 
 
 def _seq_id(seq_id: str | int) -> str:

@@ -16,7 +16,7 @@ import sys
 import time
 from collections.abc import Sequence
 
-from egofusion.data.kitti import KittiFormatError, list_sequences, sequence_dir
+from egofusion.data.kitti import KittiFormatError, list_sequences, parse_sequences, sequence_dir
 from egofusion.data.kitti_oxts import (
     CLOCK_TOLERANCE_S,
     ODOMETRY_TO_RAW,
@@ -27,22 +27,10 @@ from egofusion.data.kitti_oxts import (
 
 def parse_sequence_spec(spec: str) -> list[str]:
     """``"00-10"``, ``"00,04,09"``, ``"4"`` -> sorted two-digit ids; ValueError otherwise."""
-    out: set[str] = set()
-    for part in spec.split(","):
-        part = part.strip()
-        if not part:
-            continue
-        try:
-            if "-" in part:
-                a, b = part.split("-", 1)
-                out.update(f"{k:02d}" for k in range(int(a), int(b) + 1))
-            else:
-                out.add(f"{int(part):02d}")
-        except ValueError:
-            raise ValueError(f"bad sequence spec {part!r}; use e.g. 00-10 or 00,04,09") from None
+    out = parse_sequences(spec) or []
     if not out:
         raise ValueError(f"bad sequence spec {spec!r}: no sequence; use e.g. 00-10")
-    return sorted(out, key=int)
+    return out
 
 
 def _parser() -> argparse.ArgumentParser:

@@ -26,12 +26,13 @@ import shutil
 import sys
 import time
 import uuid
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
 from egofusion.data.kitti import (
     Calibration,
+    parse_sequences,
     write_calib,
     write_image,
     write_poses,
@@ -129,27 +130,6 @@ def build_sequence(
         texture_octaves=p.texture_octaves, sensor_noise=noise, seed=seed, seq_id=seq_id, **looks,
     )  # fmt: skip
     return SequenceWorld(seq_id, p, traj, scene, cars, calib, size, renderer, look)
-
-
-def parse_sequences(spec: str | Iterable[str] | None) -> list[str] | None:
-    """``"00-10"``, ``"00,04,09"`` or a list -> sorted two-digit ids (None passes through)."""
-    if spec is None:
-        return None
-    parts = spec.split(",") if isinstance(spec, str) else list(spec)
-    out: set[str] = set()
-    for part in parts:
-        part = str(part).strip()
-        if not part:
-            continue
-        try:
-            if "-" in part:
-                a, b = part.split("-", 1)
-                out.update(f"{k:02d}" for k in range(int(a), int(b) + 1))
-            else:
-                out.add(f"{int(part):02d}")
-        except ValueError:
-            raise ValueError(f"bad sequence spec {part!r}; use e.g. 00-10 or 00,04,09") from None
-    return sorted(out)
 
 
 def _check_sequences(p: SynthPreset, seqs: list[str]) -> None:
