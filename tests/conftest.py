@@ -115,3 +115,42 @@ def compose_config(
 def compose():
     """``compose(overrides, config_name="config", output_dir=None)`` -> the composed config."""
     return compose_config
+
+
+def tiny_data_overrides(cache_dir: Path) -> list[str]:
+    """The data overrides of a seconds-long run on the tiny world in ``cache_dir``."""
+    return [
+        "data.preset=tiny",
+        f"data.cache_dir={cache_dir}",
+        "data.batch_size=4",
+        "data.num_workers=0",
+        "data.persistent_workers=false",
+        "+data.progress=false",
+        "encoder=test_tiny",
+    ]
+
+
+def fit_two_batches(module, datamodule):
+    """Train ``module`` for two batches (one epoch) and one validation batch; the trainer."""
+    import warnings
+
+    import lightning.pytorch as pl
+
+    trainer = pl.Trainer(
+        accelerator="cpu",
+        devices=1,
+        max_steps=2,
+        # Two batches make the epoch, so it ends and validation (one batch) runs too.
+        limit_train_batches=2,
+        limit_val_batches=1,
+        logger=False,
+        enable_checkpointing=False,
+        enable_progress_bar=False,
+        enable_model_summary=False,
+        num_sanity_val_steps=0,
+    )
+    with warnings.catch_warnings():
+        # Lightning's hints about dataloader workers and the tiny number of batches.
+        warnings.simplefilter("ignore", UserWarning)
+        trainer.fit(module, datamodule=datamodule)
+    return trainer

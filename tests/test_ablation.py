@@ -17,6 +17,7 @@ from pathlib import Path
 
 import pytest
 import torch
+from conftest import fit_two_batches, tiny_data_overrides
 from hydra import compose, initialize_config_dir
 from hydra.core.global_hydra import GlobalHydra
 from hydra.core.hydra_config import HydraConfig
@@ -117,41 +118,6 @@ def compose_cfg(overrides: list[str], output_dir: Path) -> DictConfig:
         cfg.hydra.runtime.output_dir = str(output_dir)
     HydraConfig.instance().set_config(cfg)
     return cfg
-
-
-def tiny_data_overrides(cache_dir: Path) -> list[str]:
-    return [
-        "data.preset=tiny",
-        f"data.cache_dir={cache_dir}",
-        "data.batch_size=4",
-        "data.num_workers=0",
-        "data.persistent_workers=false",
-        "+data.progress=false",
-        "encoder=test_tiny",
-    ]
-
-
-def fit_two_batches(module, datamodule):
-    import lightning.pytorch as pl
-
-    trainer = pl.Trainer(
-        accelerator="cpu",
-        devices=1,
-        max_steps=2,
-        # Two batches make the epoch, so it ends and validation (one batch) runs too.
-        limit_train_batches=2,
-        limit_val_batches=1,
-        logger=False,
-        enable_checkpointing=False,
-        enable_progress_bar=False,
-        enable_model_summary=False,
-        num_sanity_val_steps=0,
-    )
-    with warnings.catch_warnings():
-        # Lightning's hints about dataloader workers and the tiny number of batches.
-        warnings.simplefilter("ignore", UserWarning)
-        trainer.fit(module, datamodule=datamodule)
-    return trainer
 
 
 def snapshot(module) -> dict[str, torch.Tensor]:

@@ -21,6 +21,7 @@ from pathlib import Path
 import pytest
 import torch
 import yaml
+from conftest import fit_two_batches
 
 from egofusion.data.datamodule import EgoMotionDataModule
 from egofusion.data.datasets import FrameDataset, SequenceWindowDataset
@@ -353,21 +354,7 @@ def test_tiny_training_run_finishes(compose, tiny_cache_dir, tmp_path, arm):
     pl.seed_everything(0, verbose=False)
     dm = build_datamodule(cfg)
     module = build_module(cfg)
-    trainer = pl.Trainer(
-        accelerator="cpu",
-        devices=1,
-        max_steps=2,
-        limit_train_batches=2,
-        limit_val_batches=1,
-        logger=False,
-        enable_checkpointing=False,
-        enable_progress_bar=False,
-        enable_model_summary=False,
-        num_sanity_val_steps=0,
-    )
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", UserWarning)
-        trainer.fit(module, datamodule=dm)
+    trainer = fit_two_batches(module, dm)
     assert trainer.global_step == 2
     assert dm.augment["name"] == arm
     # The arm is in the checkpoint's stored config (data.augment and the group's node).

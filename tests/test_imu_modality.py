@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from conftest import fit_two_batches, tiny_data_overrides
 
 IMU_RATE_HZ = 100.0
 GRAVITY = 9.81
@@ -369,37 +370,7 @@ def compose_module():
 
 
 def _tiny_data(cache_dir: Path) -> list[str]:
-    return [
-        "data.preset=tiny",
-        f"data.cache_dir={cache_dir}",
-        "data.batch_size=4",
-        "data.num_workers=0",
-        "data.persistent_workers=false",
-        "+data.progress=false",
-        "encoder=test_tiny",
-        "+fusion.sequence_encoder=cnn1d_tiny",
-    ]
-
-
-def _fit_two_batches(module, datamodule):
-    import lightning.pytorch as pl
-
-    trainer = pl.Trainer(
-        accelerator="cpu",
-        devices=1,
-        max_steps=2,
-        limit_train_batches=2,
-        limit_val_batches=1,
-        logger=False,
-        enable_checkpointing=False,
-        enable_progress_bar=False,
-        enable_model_summary=False,
-        num_sanity_val_steps=0,
-    )
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", UserWarning)
-        trainer.fit(module, datamodule=datamodule)
-    return trainer
+    return [*tiny_data_overrides(cache_dir), "+fusion.sequence_encoder=cnn1d_tiny"]
 
 
 ALL_FOUR = ("rgb", "flow", "depth", "imu")
@@ -430,7 +401,7 @@ def test_every_stage_trains_with_the_imu(fusion, modalities, imu_datamodules, im
     )  # fmt: skip
     module = build_module(cfg)
     before = {n: p.detach().clone() for n, p in module.named_parameters()}
-    trainer = _fit_two_batches(module, dm)
+    trainer = fit_two_batches(module, dm)
     assert trainer.global_step == 2
     for key in ("train/loss_epoch", "val/loss"):
         assert math.isfinite(float(trainer.callback_metrics[key])), key
@@ -484,7 +455,7 @@ def test_egofusion_export_refuses_an_imu_checkpoint_before_building_it(
         [*_tiny_data(imu_cache_dir), "fusion=intermediate", "data.modalities=[rgb,flow,depth,imu]"],
         output_dir=tmp_path,
     )
-    trainer = _fit_two_batches(build_module(cfg), dm)
+    trainer = fit_two_batches(build_module(cfg), dm)
     ckpt = tmp_path / "imu.ckpt"
     trainer.save_checkpoint(ckpt)
 
