@@ -771,24 +771,6 @@ QUOTES: tuple[Quote, ...] = (
         ),
     ),
     Quote(
-        README,
-        "0.01821 against 0.01813 m",
-        f"{RESULTS}/optimizer/report.csv, {RESULTS}/batch_size/report.csv kiss_icp_rpe_trans_mean",
-        lambda root: "{:.4g} against {:.4g} m".format(
-            _csv_row("optimizer", "adamw")(root)["kiss_icp_rpe_trans_mean"],
-            _csv_row("batch_size", "12")(root)["kiss_icp_rpe_trans_mean"],
-        ),
-    ),
-    Quote(
-        README,
-        "(0.018 m, 0.1 % t_rel)",
-        f"{RESULTS}/batch_size/report.md, kiss_icp mean row of data.batch_size=12",
-        lambda root: "({:.3f} m, {:.1f} % t_rel)".format(
-            per_sequence(root, "batch_size", "12")["kiss_icp"]["mean"]["rpe_trans"],
-            per_sequence(root, "batch_size", "12")["kiss_icp"]["mean"]["t_rel"],
-        ),
-    ),
-    Quote(
         STUDIES_MD,
         "t_rel 24.54 ± 23.48 % on 10 against 9.303 ± 0.3992 % on 09",
         f"{RESULTS}/optimizer/report.md, per-sequence table of optimizer=adamw",
