@@ -1,0 +1,27 @@
+"""The pages with generated blocks, and which function writes each block (:data:`BLOCKS`)."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+
+from egofusion.report.docs_tables.performance import bench_by_cpu, train_step_options
+from egofusion.report.docs_tables.readme import fresh_clone, main_job_table, results_at_a_glance
+from egofusion.report.docs_tables.results import STUDIES
+from egofusion.report.docs_tables.studies import _study_block, robustness_table
+
+README, STUDIES_MD = Path("README.md"), Path("docs/STUDIES.md")
+EVALUATION, PERFORMANCE = Path("docs/EVALUATION.md"), Path("docs/PERFORMANCE.md")
+REAL_KITTI = Path("docs/REAL_KITTI.md")
+
+# (page, block name) -> generator(root, page) -> the block's text.
+BLOCKS: dict[tuple[Path, str], Callable[[Path, Path], str]] = {
+    (README, "main-job-table"): main_job_table,
+    (README, "fresh-clone"): fresh_clone,
+    (README, "results-at-a-glance"): results_at_a_glance,
+    **{(STUDIES_MD, f"study:{s}"): _study_block(s) for s in (x.folder for x in STUDIES)},
+    (EVALUATION, "robustness"): robustness_table,
+    (PERFORMANCE, "bench-by-cpu"): bench_by_cpu,
+    (PERFORMANCE, "train-step-options"): train_step_options,
+}
+PAGES: tuple[Path, ...] = tuple(dict.fromkeys(p for p, _ in BLOCKS))
