@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -9,14 +10,95 @@ from typing import Any
 from egofusion.constants import MODALITIES
 from egofusion.data.degradation import Degradation
 from egofusion.data.splits import VAL_SPLITS, check_fraction
+from egofusion.modalities import get_modality
+from egofusion.modalities.augmentation import resolve_augment
 
-__all__ = ["as_degradation", "check_arguments", "check_kitti_root", "sequence_id"]
+__all__ = [
+    "SYNTHETIC_WORLDS",
+    "as_degradation",
+    "check_arguments",
+    "check_kitti_root",
+    "check_window_stride",
+    "check_worlds",
+    "implied_pair_rgb",
+    "requested_sequences",
+    "sequence_id",
+    "training_augment",
+]
+
+#: The synthetic worlds ``data.world`` and ``data.test_world`` name (synth/randomize.py WORLDS).
+SYNTHETIC_WORLDS = ("default", "randomized")
 
 
 def sequence_id(seq: str | int) -> str:
     """KITTI's two-digit id: the command line turns ``[9,10]`` into ints, ``"09"`` stays."""
     text = str(seq)
     return f"{int(text):02d}" if text.isdigit() else text
+
+
+def requested_sequences(
+    train_sequences: Sequence[str | int], test_sequences: Sequence[str | int]
+) -> tuple[list[str], list[str]]:
+    """The requested train and test ids, two-digit and deduplicated in order; a sequence in
+    both is an error."""
+    train = list(dict.fromkeys(sequence_id(s) for s in train_sequences))
+    test = list(dict.fromkeys(sequence_id(s) for s in test_sequences))
+    both = [s for s in train if s in test]
+    if both:
+        raise ValueError(
+            f"sequence {', '.join(both)} is in both data.train_sequences and "
+            "data.test_sequences: a sequence may be used for training (and validation) or "
+            "for testing, not both"
+        )
+    return train, test
+
+
+def check_worlds(source: str, world: str, test_world: str | None) -> tuple[str, str]:
+    """``(world, test_world)``, ``test_world`` None -> ``world``; an unknown name is an error
+    naming the key (checked before any world is generated)."""
+    test_world = world if test_world is None else test_world
+    for key, value in (("data.world", world), ("data.test_world", test_world)):
+        if value not in SYNTHETIC_WORLDS:
+            raise ValueError(
+                f"{key}={value!r}: expected one of {', '.join(SYNTHETIC_WORLDS)} (the synthetic "
+                "world: default, or randomized with a drawn look per sequence; docs/DATA.md, "
+                "'Randomized world')"
+            )
+    if source != "synthetic" and (world, test_world) != ("default", "default"):
+        raise ValueError(
+            f"data.world={world!r}, data.test_world={test_world!r}: only data.source=synthetic "
+            "has other worlds; leave both at default for data.source=" + repr(source)
+        )
+    return str(world), str(test_world)
+
+
+def training_augment(
+    augment: Mapping[str, Any] | None, color_jitter: Mapping[str, float] | None
+) -> dict[str, Any]:
+    """The training augmentation arm in its normal form (what the training split gets, and
+    what is recorded); ``color_jitter``, the deprecated alias of ``augment.rgb``, warns."""
+    if color_jitter is not None:
+        warnings.warn(
+            "data.color_jitter is deprecated: use the augment= group (augment.rgb holds the "
+            "ColorJitter strengths; conf/augment/, docs/CONFIGURATION.md#augmentation)",
+            DeprecationWarning,
+            stacklevel=3,  # the data module's caller
+        )
+    return resolve_augment(augment, color_jitter)
+
+
+def implied_pair_rgb(modalities: Sequence[str], pair_rgb: bool) -> bool:
+    """``data.pair_rgb``, or implied: RGB alone carries no motion, so the RGB-only arm reads
+    the pair t, t+1 (issue 10); so does any lone image modality that declares a next frame."""
+    alone = get_modality(modalities[0]) if len(modalities) == 1 else None
+    return bool(pair_rgb) or (alone is not None and alone.next_name is not None)
+
+
+def check_window_stride(window_stride: int | None) -> int:
+    """``data.window_stride`` as an int (None: 1, a training window at every pair)."""
+    if window_stride is not None and int(window_stride) < 1:
+        raise ValueError(f"data.window_stride={window_stride}: must be >= 1 (or null: 1)")
+    return 1 if window_stride is None else int(window_stride)
 
 
 def as_degradation(value: Any) -> Degradation | None:

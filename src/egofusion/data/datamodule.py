@@ -8,15 +8,9 @@ takes them from a checkpoint, :meth:`EgoMotionDataModule.checkpoint_metadata`) a
 datasets (:mod:`egofusion.data.datasets`).
 
 Split (dissertation §3.2): train sequences 00-08 without 03 (no LiDAR), test 09 and 10; a
-sequence may sit in one of them only. Validation comes from the training sequences:
-
-- ``val_split="blocks"`` (default, :func:`split_blocks`): each training sequence gives a few
-  contiguous validation blocks (about ``val_fraction`` of its pairs, placement seeded) and the
-  training pair on either side of a block is dropped, so no raw frame is read by both a
-  training and a validation sample, windows included (:func:`~egofusion.data.datasets.raw_frames`).
-- ``val_split="random"`` (:func:`split_frames`): the dissertation's protocol, ~15 % of the pairs
-  drawn at random (contiguous chunks of ``window`` pairs for windows). A validation pair then
-  shares its frames with its training neighbours.
+sequence may sit in one of them only. Validation comes from the training sequences,
+``val_split="blocks"`` (default, leak-free) or ``"random"`` (the dissertation's), as
+:mod:`egofusion.data.splits` describes.
 
 Test samples keep frame order, sequence by sequence (for trajectory integration); with
 ``window > 1`` test windows are non-overlapping plus one last window ending at the sequence end.
@@ -26,7 +20,6 @@ Test sequences may lack ground truth (KITTI 11-21): they are predicted, not scor
 
 from __future__ import annotations
 
-import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import replace
 from pathlib import Path
@@ -38,10 +31,15 @@ from torch.utils.data import ConcatDataset, DataLoader, Dataset
 
 from egofusion.constants import DEFAULT_MODALITIES
 from egofusion.data.arguments import (
+    SYNTHETIC_WORLDS,
     as_degradation,
     check_arguments,
-    check_kitti_root,
+    check_window_stride,
+    check_worlds,
+    implied_pair_rgb,
+    requested_sequences,
     sequence_id,
+    training_augment,
 )
 from egofusion.data.cache import CacheEntry, PrepConfig
 from egofusion.data.datasets import (
@@ -53,51 +51,35 @@ from egofusion.data.datasets import (
 )
 from egofusion.data.degradation import Degradation
 from egofusion.data.loaders import seeded_loader
-from egofusion.data.records import INPUT_ARGUMENTS, checkpoint_metadata, describe
+from egofusion.data.records import (
+    INPUT_ARGUMENTS,
+    checkpoint_metadata,
+    describe,
+    given_inputs,
+    split_targets,
+)
 from egofusion.data.sequence_caches import (
-    build_missing,
-    check_nonempty,
-    check_test_windows,
-    check_train_poses,
+    build_sequences,
+    check_split_sizes,
+    prep_config_for,
     present_sequences,
 )
-from egofusion.data.splits import VAL_SPLITS, sequence_seed, split_blocks, split_frames
+from egofusion.data.splits import VAL_SPLITS, split_blocks, split_frames, split_sequences
+from egofusion.data.worlds import shares_root, world_root
 from egofusion.modalities import available_modalities, get_modality, load_plugins
-from egofusion.modalities.augmentation import modality_params, resolve_augment
+from egofusion.modalities.augmentation import modality_params
 
-__all__ = ["EgoMotionDataModule", "split_frames", "split_blocks", "VAL_SPLITS", "INPUT_ARGUMENTS"]
+__all__ = [
+    "EgoMotionDataModule",
+    "split_frames",
+    "split_blocks",
+    "VAL_SPLITS",
+    "INPUT_ARGUMENTS",
+    "SYNTHETIC_WORLDS",
+]
 
 DEFAULT_TRAIN = ["00", "01", "02", "04", "05", "06", "07", "08"]
 DEFAULT_TEST = ["09", "10"]
-# The tiny preset's sequences have 10 frames: a window of 2 pairs leaves training and
-# validation windows in each (conf/fusion/deepvo.yaml says the same).
-TINY_WINDOW_HINT = (
-    ". On data.preset=tiny, data.window=2 fits: "
-    "python train.py data.preset=tiny fusion=deepvo data.window=2"
-)
-
-
-#: The synthetic worlds ``data.world`` and ``data.test_world`` name (synth/randomize.py WORLDS).
-SYNTHETIC_WORLDS = ("default", "randomized")
-
-
-def _check_worlds(source: str, world: str, test_world: str | None) -> tuple[str, str]:
-    """``(world, test_world)``, ``test_world`` None -> ``world``; an unknown name is an error
-    naming the key (checked before any world is generated)."""
-    test_world = world if test_world is None else test_world
-    for key, value in (("data.world", world), ("data.test_world", test_world)):
-        if value not in SYNTHETIC_WORLDS:
-            raise ValueError(
-                f"{key}={value!r}: expected one of {', '.join(SYNTHETIC_WORLDS)} (the synthetic "
-                "world: default, or randomized with a drawn look per sequence; docs/DATA.md, "
-                "'Randomized world')"
-            )
-    if source != "synthetic" and (world, test_world) != ("default", "default"):
-        raise ValueError(
-            f"data.world={world!r}, data.test_world={test_world!r}: only data.source=synthetic "
-            "has other worlds; leave both at default for data.source=" + repr(source)
-        )
-    return str(world), str(test_world)
 
 
 class EgoMotionDataModule(L.LightningDataModule):
@@ -217,22 +199,14 @@ class EgoMotionDataModule(L.LightningDataModule):
             image_scale=image_scale,
             target_size=target_size,
         )
-        self.train_sequences_requested = list(
-            dict.fromkeys(sequence_id(s) for s in train_sequences)
+        self.train_sequences_requested, self.test_sequences_requested = requested_sequences(
+            train_sequences, test_sequences
         )
-        self.test_sequences_requested = list(dict.fromkeys(sequence_id(s) for s in test_sequences))
-        both = [s for s in self.train_sequences_requested if s in self.test_sequences_requested]
-        if both:
-            raise ValueError(
-                f"sequence {', '.join(both)} is in both data.train_sequences and "
-                "data.test_sequences: a sequence may be used for training (and validation) or "
-                "for testing, not both"
-            )
         self.source = source
         self.root = root
         self.preset = preset
         self.synth_seed = synth_seed
-        self.world, self.test_world = _check_worlds(source, world, test_world)
+        self.world, self.test_world = check_worlds(source, world, test_world)
         self.cache_dir = cache_dir
         self.val_fraction = float(val_fraction)
         self.val_split = val_split
@@ -247,24 +221,11 @@ class EgoMotionDataModule(L.LightningDataModule):
         self.raft_weights = raft_weights
         self.image_scale = None if image_scale is None else float(image_scale)
         self.target_size = None if target_size is None else tuple(int(v) for v in target_size)
-        if color_jitter is not None:
-            warnings.warn(
-                "data.color_jitter is deprecated: use the augment= group (augment.rgb holds the "
-                "ColorJitter strengths; conf/augment/, docs/CONFIGURATION.md#augmentation)",
-                DeprecationWarning,
-                stacklevel=2,
-            )
-        # The arm in its normal form: what the training split gets, and what is recorded.
-        self.augment = resolve_augment(augment, color_jitter)
+        self.augment = training_augment(augment, color_jitter)  # warns on color_jitter
         self.color_jitter = self.augment.get("rgb")
         self.window = window
-        if window_stride is not None and int(window_stride) < 1:
-            raise ValueError(f"data.window_stride={window_stride}: must be >= 1 (or null: 1)")
-        self.window_stride = 1 if window_stride is None else int(window_stride)
-        # RGB alone carries no motion: the RGB-only arm reads the pair t, t+1 (issue 10); so
-        # does any lone image modality that declares a next frame.
-        alone = get_modality(self.modalities[0]) if len(self.modalities) == 1 else None
-        self.pair_rgb = bool(pair_rgb) or (alone is not None and alone.next_name is not None)
+        self.window_stride = check_window_stride(window_stride)
+        self.pair_rgb = implied_pair_rgb(self.modalities, pair_rgb)
         self.missing_modality = missing_modality
         self.seed = seed
         self.max_frames_per_sequence = max_frames_per_sequence
@@ -272,11 +233,9 @@ class EgoMotionDataModule(L.LightningDataModule):
         self.depth_invalid = depth_invalid
         self.progress = progress
         self.test_degradation = as_degradation(test_degradation)
-        self._given_stats = None if norm_stats is None else NormStats.from_dict(norm_stats)
-        self._given_targets = {
-            k: None if v is None else np.asarray(v, dtype=np.float64).reshape(3)
-            for k, v in (("mean", train_target_mean), ("std", train_target_std))
-        }
+        self._given_stats, self._given_targets = given_inputs(
+            norm_stats, train_target_mean, train_target_std
+        )
         self.prep_config  # noqa: B018 - fail here, not after world generation
 
         self._dataset_root: Path | None = None
@@ -297,27 +256,14 @@ class EgoMotionDataModule(L.LightningDataModule):
     @property
     def prep_config(self) -> PrepConfig:
         """The clean preprocessing of every sequence (training and, undegraded, test)."""
-        # Each requested modality switches on its own preprocessing (its declaration's flag,
-        # or by name for the ones computed by a plugin).
-        switches: dict[str, bool] = {"flow": False, "depth": False}
-        extra: list[str] = []
-        for m in map(get_modality, self.modalities):
-            if m.prep_flag is not None:
-                switches[m.prep_flag] = True
-            elif not m.always:
-                extra.append(m.name)
-        kw: dict[str, Any] = dict(
+        return prep_config_for(
+            self.modalities,
             flow_method=self.flow_method,
             flow_preset=self.flow_preset,
             raft_weights=self.raft_weights,
             max_frames=self.max_frames_per_sequence,
-        )
-        return PrepConfig(
-            **switches,
-            **kw,
-            extra=tuple(extra),
             image_scale=self.image_scale,
-            target_size=self.target_size,
+            target_size=self.target_size,  # type: ignore[arg-type]
         )
 
     @property
@@ -331,7 +277,7 @@ class EgoMotionDataModule(L.LightningDataModule):
     def dataset_root(self) -> Path:
         """The KITTI-layout root: ``root``, or the synthetic world (generated on first access)."""
         if self._dataset_root is None:
-            self._dataset_root = self._resolve_root()
+            self._dataset_root = self._world_root(self.world)
         return self._dataset_root
 
     @property
@@ -339,76 +285,56 @@ class EgoMotionDataModule(L.LightningDataModule):
         """The KITTI-layout root of the test sequences: :attr:`dataset_root`, or the synthetic
         world ``test_world`` where it differs from ``world`` (generated on first access)."""
         if self._test_root is None:
-            same = self.source != "synthetic" or self.test_world == self.world
-            self._test_root = self.dataset_root if same else self._resolve_root(self.test_world)
+            same = shares_root(self.source, self.world, self.test_world)
+            self._test_root = self.dataset_root if same else self._world_root(self.test_world)
         return self._test_root
 
-    def _resolve_root(self, world: str | None = None) -> Path:
-        if self.source == "synthetic":
-            from egofusion.data.synth import ensure_world
-
-            randomize = (self.world if world is None else world) == "randomized"
-            return Path(
-                ensure_world(
-                    self.cache_dir, self.preset, self.synth_seed, progress=self.progress,
-                    randomize=randomize,
-                )
-            )  # fmt: skip
-        check_kitti_root(self.root)  # again: the folder may have changed since construction
-        return Path(self.root).expanduser()  # type: ignore[arg-type]
+    def _world_root(self, world: str) -> Path:
+        """The root of ``world`` (:func:`egofusion.data.worlds.world_root`)."""
+        return world_root(
+            source=self.source,
+            root=self.root,
+            preset=self.preset,
+            synth_seed=self.synth_seed,
+            world=world,
+            cache_dir=self.cache_dir,
+            progress=self.progress,
+        )
 
     def _present(self) -> tuple[list[str], list[str]]:
         """Requested train and test ids found under their roots (one warning for the others)."""
         if self._presence is None:
-            if self.test_root == self.dataset_root:
-                self._presence = present_sequences(
-                    self.dataset_root, self.train_sequences_requested, self.test_sequences_requested
-                )
-            else:
-                train, _ = present_sequences(self.dataset_root, self.train_sequences_requested, [])
-                _, test = present_sequences(self.test_root, [], self.test_sequences_requested)
-                self._presence = (train, test)
+            self._presence = present_sequences(
+                self.dataset_root,
+                self.train_sequences_requested,
+                self.test_sequences_requested,
+                test_root=self.test_root,
+            )
         return self._presence
 
     def _build(self, train: bool, test: bool) -> None:
         """Build or reuse the caches of the present train and/or test sequences."""
         root, test_root = self.dataset_root, self.test_root
         train_ids, test_ids = self._present()
-        if train:
-            check_nonempty("train_sequences", train_ids, root, "present")
-            check_train_poses(root, train_ids)
-        if test:
-            check_nonempty("test_sequences", test_ids, test_root, "present")
-        # One build over both roots' sequences where they are one (num_workers builds them all
-        # in parallel); else each world's sequences from their own root.
-        parts = (
-            [(root, train_ids if train else [], test_ids if test else [])]
-            if test_root == root
-            else [(root, train_ids if train else [], []), (test_root, [], test_ids if test else [])]
+        train_usable, test_usable = build_sequences(
+            root,
+            test_root,
+            train_ids if train else None,
+            test_ids if test else None,
+            self.entries,  # updated in place
+            self.cache_dir,
+            self.prep_config,
+            self.test_prep_config,
+            missing_modality=self.missing_modality,
+            num_workers=self.prep_workers,
+            progress=self.progress,
+            modalities=self.modalities,
+            window=self.window,
         )
-        for part_root, part_train, part_test in parts:
-            if not part_train and not part_test:
-                continue
-            self.entries |= build_missing(
-                part_root,
-                part_train,
-                part_test,
-                self.entries,
-                self.cache_dir,
-                self.prep_config,
-                self.test_prep_config,
-                missing_modality=self.missing_modality,
-                num_workers=self.prep_workers,
-                progress=self.progress,
-            )
-        usable = "usable with data.modalities=" + str(self.modalities)
-        if train:
-            self.train_sequences = [s for s in train_ids if s in self.entries]
-            check_nonempty("train_sequences", self.train_sequences, root, usable)
-        if test:
-            self.test_sequences = [s for s in test_ids if s in self.entries]
-            check_nonempty("test_sequences", self.test_sequences, test_root, usable)
-            check_test_windows(self.entries, self.test_sequences, self.window)
+        if train_usable is not None:
+            self.train_sequences = train_usable
+        if test_usable is not None:
+            self.test_sequences = test_usable
 
     def prepare_data(self) -> None:
         """Generate the synthetic world if needed and build/refresh the caches (rank 0 only).
@@ -439,17 +365,14 @@ class EgoMotionDataModule(L.LightningDataModule):
         if "train" in self.splits:
             return
         self._build(train=True, test=False)
-        train_idx: list[tuple[str, int]] = []
-        val_idx: list[tuple[str, int]] = []
-        for s in self.train_sequences:
-            n, seed = self.entries[s].n_pairs, sequence_seed(self.seed, s)
-            if self.val_split == "blocks":
-                tr, va = split_blocks(n, self.val_fraction, seed, self.window, self.val_blocks)
-            else:
-                tr, va = split_frames(n, self.val_fraction, seed, self.window)
-            train_idx += [(s, int(t)) for t in tr]
-            val_idx += [(s, int(t)) for t in va]
-        self.splits["train"], self.splits["val"] = train_idx, val_idx
+        self.splits["train"], self.splits["val"] = split_sequences(
+            {s: self.entries[s].n_pairs for s in self.train_sequences},
+            seed=self.seed,
+            val_split=self.val_split,
+            val_fraction=self.val_fraction,
+            window=self.window,
+            val_blocks=self.val_blocks,
+        )
 
     def _norm_stats(self) -> NormStats:
         if self.stats is None:
@@ -493,28 +416,16 @@ class EgoMotionDataModule(L.LightningDataModule):
         self._split()
         train = self._wrap(self._frames(self.splits["train"], True), True)
         val = self._wrap(self._frames(self.splits["val"], False), False)
-        empty = [
-            n
-            for n, ds, need in (
-                ("training", train, True),
-                ("validation", val, self.val_fraction > 0),
-            )
-            if need and len(ds) == 0
-        ]
-        if empty:
-            lengths = ", ".join(
-                f"{s} ({self.entries[s].n_frames} frames)" for s in self.train_sequences
-            )
-            unit = f"window of {self.window} frame pairs" if self.window > 1 else "frame pair"
-            raise ValueError(
-                f"no {unit} left for {' or '.join(empty)}: the training sequences are "
-                f"{lengths}, and data.val_split={self.val_split} holds out "
-                f"data.val_fraction={self.val_fraction} of each (at least one window). Lower "
-                f"data.window (now {self.window}; fusion.window follows it), change "
-                "data.val_fraction, or use longer "
-                "sequences (data.preset=default, data.max_frames_per_sequence=null)"
-                + (TINY_WINDOW_HINT if self.preset == "tiny" and self.window > 2 else "")
-            )
+        check_split_sizes(
+            len(train),
+            len(val),
+            self.entries,
+            self.train_sequences,
+            window=self.window,
+            val_split=self.val_split,
+            val_fraction=self.val_fraction,
+            preset=self.preset,
+        )
         self.train_dataset, self.val_dataset = train, val
 
     def _setup_test(self) -> None:
@@ -605,11 +516,7 @@ class EgoMotionDataModule(L.LightningDataModule):
     def _train_targets(self) -> np.ndarray:
         """``(N, 3)`` targets (dx, dz, dyaw) of the training samples."""
         self._split()
-        by_seq: dict[str, list[int]] = {}
-        for s, t in self.splits["train"]:
-            by_seq.setdefault(s, []).append(t)
-        rows = [np.asarray(self.entries[s].targets)[ts] for s, ts in by_seq.items()]
-        return np.concatenate(rows)
+        return split_targets(self.entries, self.splits["train"])
 
     @property
     def train_target_mean(self) -> np.ndarray:

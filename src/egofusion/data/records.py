@@ -1,11 +1,17 @@
-"""What a data module records of itself: checkpoint metadata (to rebuild inputs) and a summary."""
+"""What a data module records of itself: checkpoint metadata (to rebuild inputs), the inputs
+a checkpoint gives back (normalisation and target statistics), and a summary."""
 
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Mapping, Sequence
 from typing import Any
 
-__all__ = ["INPUT_ARGUMENTS", "checkpoint_metadata", "describe"]
+import numpy as np
+
+from egofusion.data.datasets import NormStats
+
+__all__ = ["INPUT_ARGUMENTS", "checkpoint_metadata", "describe", "given_inputs", "split_targets"]
 
 #: Constructor arguments that fix the model's inputs; :func:`checkpoint_metadata` records them.
 INPUT_ARGUMENTS = (
@@ -23,6 +29,31 @@ INPUT_ARGUMENTS = (
     "train_target_mean",
     "train_target_std",
 )
+
+
+def given_inputs(
+    norm_stats: Mapping[str, Any] | None,
+    train_target_mean: Sequence[float] | None,
+    train_target_std: Sequence[float] | None,
+) -> tuple[NormStats | None, dict[str, np.ndarray | None]]:
+    """The statistics a checkpoint gives the data module (None where not given): the
+    :class:`NormStats` and ``{"mean", "std"}`` of the training targets, each ``(3,)``."""
+    stats = None if norm_stats is None else NormStats.from_dict(norm_stats)
+    targets = {
+        k: None if v is None else np.asarray(v, dtype=np.float64).reshape(3)
+        for k, v in (("mean", train_target_mean), ("std", train_target_std))
+    }
+    return stats, targets
+
+
+def split_targets(entries: Mapping[str, Any], indices: Sequence[tuple[str, int]]) -> np.ndarray:
+    """``(N, 3)`` targets (dx, dz, dyaw) of the samples ``indices`` (``(sequence, pair)``)
+    of the cache ``entries``, grouped by sequence in order of first appearance."""
+    by_seq: dict[str, list[int]] = {}
+    for s, t in indices:
+        by_seq.setdefault(s, []).append(t)
+    rows = [np.asarray(entries[s].targets)[ts] for s, ts in by_seq.items()]
+    return np.concatenate(rows)
 
 
 def checkpoint_metadata(dm: Any) -> dict[str, Any]:

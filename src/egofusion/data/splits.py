@@ -1,12 +1,31 @@
-"""Train/validation splits of a sequence's frame pairs: random or leak-free contiguous blocks."""
+"""Train/validation splits of a sequence's frame pairs: random or leak-free contiguous blocks.
+
+Validation comes from the data module's training sequences (:func:`split_sequences`):
+
+- ``val_split="blocks"`` (default, :func:`split_blocks`): each training sequence gives a few
+  contiguous validation blocks (about ``val_fraction`` of its pairs, placement seeded) and the
+  training pair on either side of a block is dropped, so no raw frame is read by both a
+  training and a validation sample, windows included (:func:`~egofusion.data.datasets.raw_frames`).
+- ``val_split="random"`` (:func:`split_frames`): the dissertation's protocol, ~15 % of the pairs
+  drawn at random (contiguous chunks of ``window`` pairs for windows). A validation pair then
+  shares its frames with its training neighbours.
+"""
 
 from __future__ import annotations
 
 import zlib
+from collections.abc import Mapping
 
 import numpy as np
 
-__all__ = ["VAL_SPLITS", "check_fraction", "sequence_seed", "split_frames", "split_blocks"]
+__all__ = [
+    "VAL_SPLITS",
+    "check_fraction",
+    "sequence_seed",
+    "split_frames",
+    "split_blocks",
+    "split_sequences",
+]
 
 VAL_SPLITS = ("blocks", "random")
 
@@ -95,3 +114,27 @@ def split_blocks(
 def sequence_seed(seed: int, seq: str) -> int:
     """The split seed of sequence ``seq``: independent of which other sequences are present."""
     return zlib.crc32(f"{seed}:{seq}".encode())
+
+
+def split_sequences(
+    n_pairs: Mapping[str, int],
+    *,
+    seed: int,
+    val_split: str,
+    val_fraction: float,
+    window: int,
+    val_blocks: int,
+) -> tuple[list[tuple[str, int]], list[tuple[str, int]]]:
+    """Train and validation ``(sequence, pair)`` indices of the training sequences (``n_pairs``
+    per id, in order), each split by ``val_split`` with its own seed (:func:`sequence_seed`)."""
+    train_idx: list[tuple[str, int]] = []
+    val_idx: list[tuple[str, int]] = []
+    for s, n in n_pairs.items():
+        s_seed = sequence_seed(seed, s)
+        if val_split == "blocks":
+            tr, va = split_blocks(n, val_fraction, s_seed, window, val_blocks)
+        else:
+            tr, va = split_frames(n, val_fraction, s_seed, window)
+        train_idx += [(s, int(t)) for t in tr]
+        val_idx += [(s, int(t)) for t in va]
+    return train_idx, val_idx
