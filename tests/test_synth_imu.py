@@ -1,11 +1,12 @@
 """The synthetic world's IMU (synth/imu.py): files, agreement with the poses, and noise.
 
-The dead-reckoning checks integrate the IMU as read back from its files (``read_imu``) from the
-ground-truth first pose (poses/NN.txt through calib.txt's Tr and calib_imu_to_velo.txt) and the
-first record's own velocity and attitude fields, and compare with every frame's pose. Tolerances
-are about five times what was measured (docs/DATA.md, "IMU"): the perfect IMU of the default
-preset's sequence 10 (600 frames, 59.9 s, 451 m, a stop at a light) drifts 0.6 mm in 10 s and
-2.2 cm in 59.9 s, and its attitude stays within 0.0004 deg.
+The dead-reckoning checks (synth/imu_drift.py) integrate the IMU as read back from its files
+(``read_imu``) from the ground-truth first pose (poses/NN.txt through calib.txt's Tr and
+calib_imu_to_velo.txt) and the first record's own velocity and attitude fields, and compare
+with every frame's pose. Tolerances are about five times what was measured
+(docs/results/imu_drift/drift.json, shown in docs/DATA.md, "IMU"): the perfect IMU of the
+default preset's sequence 10 (600 frames, 59.9 s, 451 m, a stop at a light) drifts 0.6 mm in
+10 s and 2.2 cm in 59.9 s, and its attitude stays within 0.0004 deg.
 """
 
 from __future__ import annotations
@@ -16,8 +17,6 @@ import numpy as np
 import pytest
 
 from egofusion.data.kitti import (
-    read_calib,
-    read_poses,
     read_times,
     write_calib,
     write_poses,
@@ -31,8 +30,15 @@ from egofusion.data.synth.imu import (
     imu_measurements,
     imu_truth,
     oxts_fields,
-    strapdown,
     write_sequence_imu,
+)
+from egofusion.data.synth.imu_drift import (
+    TERMS,
+    accel_position_drift,
+    dead_reckon_from_files,
+    drift_figures,
+    gyro_heading_drift,
+    vee_skew,
 )
 from egofusion.data.synth.rig import T_CAM0_VELO, calibration_for
 from egofusion.data.synth.sensors import ImuNoise, with_overrides
@@ -40,22 +46,6 @@ from egofusion.data.synth.trajectory import generate_trajectory
 
 F = {name: i for i, name in enumerate(OXTS_FIELDS)}
 SEQ, N_FRAMES = "10", PRESETS["default"].n_frames("10")  # 600 frames, 59.9 s
-
-
-def _rot(axis: int, a: float) -> np.ndarray:
-    c, s = np.cos(a), np.sin(a)
-    i, j = [(1, 2), (2, 0), (0, 1)][axis]
-    R = np.eye(3)
-    R[i, i], R[j, j], R[i, j], R[j, i] = c, c, -s, s
-    return R
-
-
-def _vee_skew(E: np.ndarray) -> np.ndarray:
-    """Small rotation vectors ``(K, 3)`` of ``E (K, 3, 3)`` from their skew part (robust to
-    the 1e-7 non-orthonormality of KITTI's Tr, which a trace-based angle magnifies to 1e-4)."""
-    return 0.5 * np.stack(
-        [E[:, 2, 1] - E[:, 1, 2], E[:, 0, 2] - E[:, 2, 0], E[:, 1, 0] - E[:, 0, 1]], -1
-    )
 
 
 @pytest.fixture(scope="module")
@@ -80,30 +70,6 @@ def seq_files(traj, tmp_path_factory):
     write_poses(root / "poses" / f"{SEQ}.txt", traj.T_w_cam0)
     write_sequence_imu(seq_dir, traj, calib.T_cam0_velo, None, 0)
     return root, seq_dir
-
-
-def dead_reckon_from_files(root, seq_dir, accel=None, gyro=None):
-    """Integrate the IMU of ``seq_dir`` (or ``accel``/``gyro`` in its place) from the poses'
-    first pose; returns the IMU poses at the frames and the ground truth ``(N, 4, 4)`` each."""
-    rec = read_imu(seq_dir)
-    calib = read_calib(seq_dir / "calib.txt")
-    T_gt = read_poses(root / "poses" / f"{seq_dir.name}.txt") @ calib.T_cam0_velo @ rec.T_velo_imu
-    f0 = rec.fields[0]
-    # The first record's attitude (devkit: R = Rz(yaw) Ry(pitch) Rx(roll), IMU -> east-north-up)
-    # against the first pose gives the east-north-up axes, hence gravity, in the poses' world.
-    R_enu_imu = _rot(2, f0[F["yaw"]]) @ _rot(1, f0[F["pitch"]]) @ _rot(0, f0[F["roll"]])
-    R_w_enu = T_gt[0, :3, :3] @ R_enu_imu.T
-    v0 = R_w_enu @ [f0[F["ve"]], f0[F["vn"]], f0[F["vu"]]]
-    T, _ = strapdown(
-        rec.times,
-        rec.accel if accel is None else accel,
-        rec.gyro if gyro is None else gyro,
-        T_gt[0],
-        v0,
-        R_w_enu @ [0.0, 0.0, -GRAVITY],
-    )
-    frames = np.searchsorted(rec.times, read_times(seq_dir / "times.txt") - 1e-9)
-    return T[frames], T_gt
 
 
 # ----------------------------------------------------------------------------- files
@@ -175,7 +141,7 @@ def test_imu_agrees_with_the_poses_at_every_frame(traj, truth):
     T_gt = traj.T_w_cam0 @ T_CAM0_VELO @ T_VELO_IMU
     at = truth.T_w_imu[np.round(traj.times * 100).astype(int)]
     np.testing.assert_allclose(at[:, :3, 3], T_gt[:, :3, 3], atol=1e-9)
-    assert np.abs(np.linalg.norm(_vee_skew(np.swapaxes(at, 1, 2)[:, :3, :3] @ T_gt[:, :3, :3]),
+    assert np.abs(np.linalg.norm(vee_skew(np.swapaxes(at, 1, 2)[:, :3, :3] @ T_gt[:, :3, :3]),
                                  axis=1)).max() < 1e-9  # fmt: skip
 
 
@@ -198,7 +164,7 @@ def test_perfect_imu_dead_reckons_the_poses(seq_files):
     T, T_gt = dead_reckon_from_files(*seq_files)
     pos = np.linalg.norm(T[:, :3, 3] - T_gt[:, :3, 3], axis=1)
     rot = np.rad2deg(
-        np.linalg.norm(_vee_skew(np.swapaxes(T_gt[:, :3, :3], 1, 2) @ T[:, :3, :3]), axis=1)
+        np.linalg.norm(vee_skew(np.swapaxes(T_gt[:, :3, :3], 1, 2) @ T[:, :3, :3]), axis=1)
     )
     assert pos[:101].max() < 3e-3, f"position error {pos[:101].max():.4f} m in the first 10 s"
     assert pos.max() < 0.12, f"position error {pos.max():.3f} m over {len(pos) / 10:.0f} s"
@@ -237,47 +203,16 @@ def test_white_noise_is_a_continuous_density(truth):
         assert sigma == pytest.approx(q / np.sqrt(dt), rel=0.05)
 
 
-def _heading_errors(truth, noise: ImuNoise, seeds, span_s: float) -> np.ndarray:
-    """Heading error (rad, about the world's up) after ``span_s`` of gyro-only dead reckoning
-    (perfect accelerometer), one per seed."""
-    k = int(round(span_s * 100)) + 1
-    times, up = truth.times[:k], -truth.g_w / GRAVITY
-    out = []
-    for seed in seeds:
-        _, gyro = imu_measurements(truth, noise, seed, SEQ)
-        T, _ = strapdown(times, truth.accel[:k], gyro[:k], truth.T_w_imu[0], truth.v_w[0],
-                         truth.g_w)  # fmt: skip
-        R_true = truth.T_w_imu[k - 1, :3, :3]
-        phi = R_true @ _vee_skew((R_true.T @ T[-1, :3, :3])[None])[0]
-        out.append(float(phi @ up))
-    return np.array(out)
-
-
-@pytest.mark.parametrize("term", ["bias", "white", "walk", "scale", "all"])
+@pytest.mark.parametrize("term", TERMS)
 def test_gyro_heading_drift_matches_the_noise_figures(truth, term):
     """Heading drift of the noisy gyro over 30 s, RMS over 12 seeds, against what its figures
-    predict: a constant bias b gives b t, white noise of density q a walk q sqrt(t), a bias walk
-    of density q_b q_b sqrt(t^3 / 3), a scale factor s the share s of the heading turned; all
-    together the root sum of squares. Each within a factor of 2: the RMS of 12 normal draws
-    falls below sigma / 2 with probability 0.004 and above 2 sigma with 3e-6 (chi-square, 12
-    degrees of freedom); measured ratios 0.9-1.4."""
-    zero = ImuNoise(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-    full = ImuNoise()
+    predict (``imu_drift.gyro_heading_drift``: b t for a constant bias b, q sqrt(t) for white
+    noise of density q, q_b sqrt(t^3 / 3) for a bias walk, s times the heading turned for a scale
+    factor; all together the root sum of squares). Each within a factor of 2: the RMS of 12
+    normal draws falls below sigma / 2 with probability 0.004 and above 2 sigma with 3e-6
+    (chi-square, 12 degrees of freedom); the measured ratios are in docs/DATA.md."""
     t = 30.0
-    turned = float(np.trapezoid((truth.gyro @ (truth.T_w_imu[0, :3, :3].T @ -truth.g_w) / GRAVITY)
-                                [: int(t * 100) + 1], truth.times[: int(t * 100) + 1]))  # fmt: skip
-    parts = {
-        "bias": (replace(zero, gyro_bias=full.gyro_bias), full.gyro_bias * t),
-        "white": (replace(zero, gyro_white=full.gyro_white), full.gyro_white * np.sqrt(t)),
-        "walk": (replace(zero, gyro_bias_walk=full.gyro_bias_walk),
-                 full.gyro_bias_walk * np.sqrt(t**3 / 3.0)),
-        "scale": (replace(zero, gyro_scale=full.gyro_scale), full.gyro_scale * abs(turned)),
-    }  # fmt: skip
-    if term == "all":
-        noise, predicted = full, float(np.sqrt(sum(p**2 for _, p in parts.values())))
-    else:
-        noise, predicted = parts[term]
-    rms = float(np.sqrt(np.mean(_heading_errors(truth, noise, range(12), t) ** 2)))
+    rms, predicted = gyro_heading_drift(truth, term, SEQ, span_s=t, seeds=range(12))
     assert 0.5 < rms / predicted < 2.0, (
         f"{term}: heading drift RMS {np.rad2deg(rms):.4g} deg after {t:.0f} s, predicted "
         f"{np.rad2deg(predicted):.4g} deg"
@@ -288,64 +223,21 @@ def test_accelerometer_white_noise_position_drift(truth):
     """With a perfect gyro, accelerometer white noise of density q gives a position error of
     RMS q sqrt(t^3) (3 axes, q^2 t^3 / 3 each): after 30 s, 12 seeds (36 draws: outside a
     factor of 2 with probability 1e-6), within a factor of 2."""
-    zero = ImuNoise(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-    noise = replace(zero, accel_white=ImuNoise().accel_white)
-    t = 30.0
-    k = int(round(t * 100)) + 1
-    err = []
-    for seed in range(12):
-        accel, _ = imu_measurements(truth, noise, seed, SEQ)
-        T, _ = strapdown(truth.times[:k], accel[:k], truth.gyro[:k], truth.T_w_imu[0],
-                         truth.v_w[0], truth.g_w)  # fmt: skip
-        err.append(np.linalg.norm(T[-1, :3, 3] - truth.T_w_imu[k - 1, :3, 3]))
-    rms = float(np.sqrt(np.mean(np.square(err))))
-    predicted = noise.accel_white * np.sqrt(t**3)
+    rms, predicted = accel_position_drift(truth, SEQ, span_s=30.0, seeds=range(12))
     assert 0.5 < rms / predicted < 2.0, f"position drift RMS {rms:.3f} m, predicted {predicted:.3f}"
-
-
-def drift_figures(seq: str, n_frames: int, seeds=(0, 1, 2), tmp_root=None) -> list[dict]:
-    """docs/DATA.md's dead-reckoning table: for the perfect IMU and each noisy seed, the worst
-    position (m), attitude and heading (deg) errors up to 10 s, 60 s and the whole span."""
-    tr = generate_trajectory(seq, n_frames, 0)
-    root = tmp_root
-    seq_dir = root / "sequences" / seq
-    seq_dir.mkdir(parents=True, exist_ok=True)
-    calib = calibration_for(seq, 0.125)
-    write_calib(seq_dir / "calib.txt", calib, write_scale=True)
-    write_times(seq_dir / "times.txt", tr.times)
-    write_poses(root / "poses" / f"{seq}.txt", tr.T_w_cam0)
-    rows = []
-    for label, noise, seed in [("perfect", None, 0)] + [
-        (f"seed {s}", ImuNoise(), s) for s in seeds
-    ]:
-        write_sequence_imu(seq_dir, tr, calib.T_cam0_velo, noise, seed)
-        T, T_gt = dead_reckon_from_files(root, seq_dir)
-        pos = np.linalg.norm(T[:, :3, 3] - T_gt[:, :3, 3], axis=1)
-        phi_b = _vee_skew(np.swapaxes(T_gt[:, :3, :3], 1, 2) @ T[:, :3, :3])
-        rot = np.rad2deg(np.linalg.norm(phi_b, axis=1))
-        up = read_imu(seq_dir).fields[0]  # the level frame's up in the first IMU frame
-        R_up = _rot(1, up[F["pitch"]]) @ _rot(0, up[F["roll"]])
-        up_w = T_gt[0, :3, :3] @ R_up.T @ [0.0, 0.0, 1.0]
-        head = np.rad2deg(np.einsum("kij,kj->ki", T_gt[:, :3, :3], phi_b) @ up_w)
-        row = {"imu": label, "length_m": float(tr.s[-1])}
-        for name, t in (("10s", 10.0), ("60s", 60.0), ("all", (n_frames - 1) * 0.1)):
-            i = min(int(round(t * 10)), n_frames - 1) + 1
-            row[name] = (float(pos[:i].max()), float(rot[:i].max()), float(np.abs(head[:i]).max()))
-        rows.append(row)
-    return rows
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("seq,n_frames", [("00", 120), ("10", 600), ("00", 4541)])
 def test_drift_figures_of_the_docs(seq, n_frames, tmp_path):
-    """Prints docs/DATA.md's IMU table (run with -s); holds the perfect IMU to its tolerances
-    and the noisy one to drifting far more than it."""
-    rows = drift_figures(seq, n_frames, tmp_root=tmp_path)
+    """docs/DATA.md's IMU figures (``benchmarks/imu_drift.py`` writes them; printed here with
+    -s): holds the perfect IMU to its tolerances and the noisy one to drifting far more."""
+    rows = drift_figures(seq, n_frames, tmp_path)
     for r in rows:
         print(seq, n_frames, r["imu"], f"{r['length_m']:.0f} m", *(
-            f"{k}: pos {r[k][0]:.3g} m rot {r[k][1]:.3g} deg heading {r[k][2]:.3g} deg"
-            for k in ("10s", "60s", "all")))  # fmt: skip
+            f"{k}: pos {r[k]['position_m']:.3g} m rot {r[k]['attitude_deg']:.3g} deg heading "
+            f"{r[k]['heading_deg']:.3g} deg" for k in ("10s", "60s", "all")))  # fmt: skip
     perfect, noisy = rows[0], rows[1:]
-    assert perfect["10s"][0] < 3e-3 and perfect["all"][1] < 2e-3
-    assert perfect["60s"][0] < 0.12
-    assert all(r["10s"][0] > 30 * perfect["10s"][0] for r in noisy)
+    assert perfect["10s"]["position_m"] < 3e-3 and perfect["all"]["attitude_deg"] < 2e-3
+    assert perfect["60s"]["position_m"] < 0.12
+    assert all(r["10s"]["position_m"] > 30 * perfect["10s"]["position_m"] for r in noisy)
