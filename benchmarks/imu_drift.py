@@ -10,8 +10,8 @@ Writes ``docs/results/imu_drift/drift.json`` (atomically, with a provenance bloc
    preset's 10, RMS over 12 seeds, against what its figure predicts; ``accel_position_drift``
    the same for the accelerometer's white noise in position.
 
-The numbers are deterministic (every noise stream is seeded); the run takes a few minutes on
-one core, most of it the full-length 00 (4541 frames, 45k IMU records written four times).
+The numbers are deterministic (every noise stream is seeded); the run takes about 20 s on one
+core, most of it the full-length 00 (4541 frames, 45k IMU records written four times).
 
     OMP_NUM_THREADS=1 python benchmarks/imu_drift.py
     python benchmarks/imu_drift.py --out /tmp/drift.json --seeds 0,1,2
