@@ -127,6 +127,106 @@ def test_engine_keys_say_why_they_are_missing(tmp_path, monkeypatch):
     assert set(out) == {"engine_note"} and "egofusion[deploy]" in out["engine_note"]
 
 
+# Serially timed stages as _pipeline_latency reports them (read_crop per image, like it).
+STAGE_WALL_MS = {"read_crop_ms": 5.0, "depth_ms": 4.0, "flow_ms": 41.0, "model_ms": 200.0}
+FPS = {"fps": 4.0, "fps_min": 3.8, "fps_max": 4.2}
+
+
+def test_compute_bound_is_core_time_where_the_model_uses_every_core():
+    """A 2-thread model at 200 ms keeps both cores busy: 5 frames/s is out of reach."""
+    cpu_ms = {"read_crop_ms": 5.0, "depth_ms": 4.0, "flow_ms": 51.0, "model_ms": 400.0}
+    out = engine._compute_bound(FPS, STAGE_WALL_MS, cpu_ms, cores=2)
+    assert out["fps_full_engine_stages_cpu_ms"] == {"prepare": 60.0, "model": 400.0}
+    assert out["fps_full_engine_cores"] == 2 and out["fps_full_engine_bound_by"] == "core time"
+    bound = 2 * 1000 / 460  # 4.35 frames/s, below 1000 / 200
+    assert out["fps_full_engine_compute_bound"] == pytest.approx(bound)
+    assert out["fps_full_engine_core_time_bound"] == pytest.approx(bound)
+    assert out["fps_full_engine_over_compute_bound"] == pytest.approx(4.0 / bound)
+    assert out["fps_full_engine_over_compute_bound_min"] == pytest.approx(3.8 / bound)
+    assert out["fps_full_engine_over_compute_bound_max"] == pytest.approx(4.2 / bound)
+    # The stage bound, unchanged, reads the same pipeline as 0.8 of 5 frames/s.
+    stage = engine._stage_bound(FPS, STAGE_WALL_MS)
+    assert stage["fps_full_engine_stage_bound"] == pytest.approx(5.0)
+    assert stage["fps_full_engine_over_stage_bound"] == pytest.approx(0.8)
+    assert out["fps_full_engine_over_compute_bound"] > stage["fps_full_engine_over_stage_bound"]
+
+
+def test_compute_bound_is_the_stage_bound_where_one_thread_runs_the_longest_stage():
+    """One thread per stage on 2 cores: the cores have room, the slowest stage decides."""
+    out = engine._compute_bound(FPS, STAGE_WALL_MS, STAGE_WALL_MS, cores=2)
+    assert out["fps_full_engine_bound_by"] == "slowest stage"
+    assert out["fps_full_engine_core_time_bound"] == pytest.approx(2 * 1000 / 250)
+    stage = engine._stage_bound(FPS, STAGE_WALL_MS)
+    assert out["fps_full_engine_compute_bound"] == pytest.approx(5.0)
+    for sfx in ("", "_min", "_max"):
+        assert out[f"fps_full_engine_over_compute_bound{sfx}"] == pytest.approx(
+            stage[f"fps_full_engine_over_stage_bound{sfx}"]
+        )
+    # On one core nothing overlaps: the bound is the serial sum of the stages.
+    one = engine._compute_bound(FPS, STAGE_WALL_MS, STAGE_WALL_MS, cores=1)
+    assert one["fps_full_engine_compute_bound"] == pytest.approx(1000 / 250)
+    assert one["fps_full_engine_bound_by"] == "core time"
+    with pytest.raises(ValueError, match="cores must be >= 1, got 0"):
+        engine._compute_bound(FPS, STAGE_WALL_MS, STAGE_WALL_MS, cores=0)
+    zero = dict.fromkeys(STAGE_WALL_MS, 0.0)
+    with pytest.raises(ValueError, match="sum to 0.0, not > 0"):
+        engine._compute_bound(FPS, STAGE_WALL_MS, zero, cores=2)
+
+
+def test_compute_bound_target_is_listed_beside_the_stage_bound():
+    key = "fps_full_engine_over_compute_bound"
+    assert targets.TARGETS[key][:2] == (">=", 0.90)
+    assert targets.TARGETS["fps_full_engine_over_stage_bound"][:2] == (">=", 0.90)
+    assert key in targets.RANGED and key in targets.OPTIONAL
+    assert bench.passes(key, 0.95) is True and bench.passes(key, 0.85) is False
+
+
+def test_engine_stage_timing_reports_cpu_ms_and_both_bounds(tmp_path):
+    """The engine step's stage timing, frames/s and bounds on a seconds-sized sequence.
+
+    The real pipeline (files -> FramePreprocessor -> model), with the tiny encoder in eager
+    torch as the engine; ``measure_engine`` itself exports at 219x1152 (test_export.py, slow).
+    """
+    import os
+
+    import torch
+
+    from egofusion.bench.models import build_model
+    from egofusion.data.cache import PrepConfig, build_sequence_cache
+    from egofusion.export.accuracy import torch_engine
+    from egofusion.export.export import build_deploy_model
+
+    root = bench.write_bench_sequence(
+        tmp_path / "seq", n_frames=6, size=(311, 94), scale=0.25, scan_azimuth=100
+    )
+    entry = build_sequence_cache(root, "00", tmp_path / "cache", PrepConfig(), progress=False)
+    _, _, h, w = entry.manifest["crop_box"]
+    meta = engine._meta_for(entry, (h, w))
+    torch.manual_seed(0)
+    run = torch_engine(build_deploy_model(build_model("test_tiny"), meta), meta, "fp32")
+    v = {"root": root, "meta": meta}
+
+    lat = engine._pipeline_latency(v, run, repeats=2)
+    cores = len(os.sched_getaffinity(0))
+    stages = {"read_crop_ms", "depth_ms", "flow_ms", "model_ms"}
+    assert set(lat["stages"]) == set(lat["stages_cpu"]) == stages
+    for k in stages:  # CPU time is real and no more than the cores can give in that wall time
+        assert 0 < lat["stages_cpu"][k] <= cores * lat["stages"][k] + 1.0, k
+    fps = engine._pipeline_fps(v, run, runs=1)
+    assert fps["fps"] > 0
+    out = {
+        **engine._stage_bound(fps, lat["stages"]),
+        **engine._compute_bound(fps, lat["stages"], lat["stages_cpu"], cores),
+    }
+    assert out["fps_full_engine_compute_bound"] <= out["fps_full_engine_stage_bound"]
+    assert set(out["fps_full_engine_stages_cpu_ms"]) == {"prepare", "model"}
+    # The headline keys the suite lifts into the JSON, with their ranges.
+    lifted = json.loads(bench.write_json(tmp_path / "e.json", suite.headline(out)).read_text())
+    for key in ("fps_full_engine_over_stage_bound", "fps_full_engine_over_compute_bound"):
+        lo, mid, hi = (lifted[f"{key}{sfx}"] for sfx in ("_min", "", "_max"))
+        assert 0 < lo <= mid <= hi, key
+
+
 @pytest.mark.slow  # about 80 s on an idle 2-core machine (subprocesses for parallel jobs, RSS)
 def test_smoke_suite(tiny_cache_dir, tmp_path):
     settings = bench.BenchSettings.smoke(cache_dir=str(tiny_cache_dir))

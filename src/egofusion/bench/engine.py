@@ -21,7 +21,10 @@
 - ``engine_over_torch_fp32``: torch fp32 model time over the engine's at 219x1152, timed
   interleaved in the same rounds (> 1: the engine is faster);
 - ``fps_full_engine``: frames per second of the overlapped pipeline (runner.predict_sequence's
-  two stages: the next pair's read/flow/depth in a worker thread while the model runs);
+  two stages: the next pair's read/flow/depth in a worker thread while the model runs), over
+  two bounds: ``fps_full_engine_over_stage_bound`` (1000 / the slowest stage's wall ms) and
+  ``fps_full_engine_over_compute_bound``, which also holds the stages to the cores they share
+  (:func:`_compute_bound`);
 - ``model_ms``: every (engine, precision) at the CPU preset size (27x144) and at 219x1152, with
   its parity to torch fp32. Each figure is a median with ``_min``/``_max`` over the rounds.
 """
@@ -30,6 +33,7 @@ from __future__ import annotations
 
 import os
 import time
+from itertools import pairwise
 from pathlib import Path
 from typing import Any
 
@@ -176,32 +180,62 @@ def _time_models(v: dict[str, Any], rounds: int) -> dict[str, Any]:
     return out
 
 
+def _clocks() -> tuple[float, float]:
+    """(wall s, CPU s of every thread of this process)."""
+    return time.perf_counter(), time.process_time()
+
+
+def _settle(window_s: float = 0.005, busy: float = 0.1, max_s: float = 0.25) -> None:
+    """Wait until this process's threads are idle: at most ``busy`` of a core over a window.
+
+    ONNX Runtime's pool threads spin for a while after a run (session option
+    ``session.intra_op.allow_spinning``, on by default), and OpenCV's may after a parallel
+    loop; a stage timed right after would be charged their CPU time.
+    """
+    deadline = time.perf_counter() + max_s
+    while time.perf_counter() < deadline:
+        cpu = time.process_time()
+        time.sleep(window_s)
+        if time.process_time() - cpu <= busy * window_s:
+            return
+
+
+#: The serially timed stages and how many times each runs per pair (2 images read and cropped).
+_STAGES = (("read_crop", 2), ("depth", 1), ("flow", 1), ("model", 1))
+
+
 def _pipeline_latency(v: dict[str, Any], engine, repeats: int) -> dict[str, Any]:
-    """Per-frame ms, split by stage: 2 PNGs read + crop, scan + depth, flow, model."""
+    """Per-frame ms, split by stage: 2 PNGs read + crop, scan + depth, flow, model.
+
+    ``stages`` holds each stage's wall ms, ``stages_cpu`` its CPU ms (core-ms): the
+    ``time.process_time`` delta, which counts every thread of the process and so is one
+    stage's own only because the stages run one at a time here. A stage that keeps c cores
+    busy shows about c times its wall ms.
+    """
     from egofusion.data.kitti import open_sequence
     from egofusion.export.runner import FramePreprocessor
 
     seq = open_sequence(v["root"], "00")
     prep = FramePreprocessor(seq, v["meta"])
 
-    def once(i: int) -> dict[str, float]:
-        t0 = time.perf_counter()
+    def once(i: int) -> tuple[dict[str, float], dict[str, float]]:
+        _settle()  # the previous model pass's pool threads must not count as reading
+        marks = [_clocks()]
         rgb, a = prep.image(i)
         _, b = prep.image(i + 1)
-        t1 = time.perf_counter()
+        marks.append(_clocks())
         depth = prep.depth(i)
-        t2 = time.perf_counter()
+        marks.append(_clocks())
         flow = prep.flow(a, b)
-        t3 = time.perf_counter()
+        marks.append(_clocks())
         pose = engine({"rgb": rgb, "flow": flow, "depth": depth})
-        t4 = time.perf_counter()
+        marks.append(_clocks())
         assert pose.shape == (1, 3)
-        return {
-            "read_crop": 1e3 * (t1 - t0) / 2,  # per image
-            "depth": 1e3 * (t2 - t1),
-            "flow": 1e3 * (t3 - t2),
-            "model": 1e3 * (t4 - t3),
-        }
+        wall, cpu = {}, {}
+        for (name, per_pair), (start, end) in zip(_STAGES, pairwise(marks), strict=True):
+            wall[name] = 1e3 * (end[0] - start[0]) / per_pair  # read_crop: per image
+            cpu[name] = 1e3 * (end[1] - start[1]) / per_pair
+        return wall, cpu
 
     def concurrent(i: int, pool) -> float:
         t0 = time.perf_counter()
@@ -228,21 +262,23 @@ def _pipeline_latency(v: dict[str, Any], engine, repeats: int) -> dict[str, Any]
         once(0)
         concurrent(0, pool)
         streamed(0, pool)
-        runs, par, live = [], [], []
+        runs, cpus, par, live = [], [], [], []
         for r in range(repeats):  # interleaved: serial stages, the pair, the stream
             i = r % (len(seq) - 1)
-            runs.append(once(i))
+            wall, cpu = once(i)
+            runs.append(wall)
+            cpus.append(cpu)
             par.append(concurrent(i, pool))
             live.append(streamed(i, pool))
     serial = [2 * x["read_crop"] + x["depth"] + x["flow"] + x["model"] for x in runs]
     stream = [x["read_crop"] + x["depth"] + x["flow"] + x["model"] for x in runs]
-    out = {f"{k}_ms": float(np.median([x[k] for x in runs])) for k in runs[0]}
     return {
         **spread("latency_ms", live),
         **spread("pair_ms", par),
         **spread("serial_ms", serial),
         **spread("stream_ms", stream),
-        "stages": out,
+        "stages": {f"{k}_ms": float(np.median([x[k] for x in runs])) for k in runs[0]},
+        "stages_cpu": {f"{k}_ms": float(np.median([x[k] for x in cpus])) for k in cpus[0]},
     }
 
 
@@ -257,16 +293,24 @@ def _forward_flops(model, feeds, meta) -> int:
     return int(counter.get_total_flops())
 
 
-def _stage_bound(fps: dict[str, float], stages_ms: dict[str, float]) -> dict[str, float]:
-    """``fps_full_engine_over_stage_bound``: measured frames/s over 1000 / the slowest stage.
-
-    The overlapped runner has two stages per frame: preparing it (one image decoded and
-    cropped, one scan projected, the flow with the previous frame) and the model.
-    """
-    two = {
+def _two_stages(stages_ms: dict[str, float]) -> dict[str, float]:
+    """The overlapped runner's two stages per frame from the serially timed ones: preparing
+    it (one image decoded and cropped, one scan projected, the flow with the previous frame)
+    and the model."""
+    return {
         "prepare": stages_ms["read_crop_ms"] + stages_ms["depth_ms"] + stages_ms["flow_ms"],
         "model": stages_ms["model_ms"],
     }
+
+
+def _stage_bound(fps: dict[str, float], stages_ms: dict[str, float]) -> dict[str, float]:
+    """``fps_full_engine_over_stage_bound``: measured frames/s over 1000 / the slowest stage.
+
+    The bound holds where the stages have a core each; where the slowest stage already keeps
+    every core busy, the other stage can only overlap by taking cycles from it, and
+    :func:`_compute_bound` is the bound that can be reached.
+    """
+    two = _two_stages(stages_ms)
     slowest = max(two, key=two.get)
     bound = 1e3 / two[slowest]
     return {
@@ -276,6 +320,43 @@ def _stage_bound(fps: dict[str, float], stages_ms: dict[str, float]) -> dict[str
         "fps_full_engine_over_stage_bound": fps["fps"] / bound,
         "fps_full_engine_over_stage_bound_min": fps["fps_min"] / bound,
         "fps_full_engine_over_stage_bound_max": fps["fps_max"] / bound,
+    }
+
+
+def _compute_bound(
+    fps: dict[str, float],
+    stages_ms: dict[str, float],
+    stages_cpu_ms: dict[str, float],
+    cores: int,
+) -> dict[str, Any]:
+    """``fps_full_engine_over_compute_bound``: measured frames/s over what ``cores`` allow.
+
+    Overlapped stages run no faster than the slowest one, 1000 / its wall ms frames/s, and
+    no faster than the cores can supply the CPU time a frame needs: with the stages' CPU
+    times summed to S core-ms per frame, c cores give at most c * 1000 / S frames/s. The bound
+    is the lower of the two. A one-thread slowest stage on two cores leaves the other core to
+    the rest, and the stage bound is the lower; a model that keeps every core busy makes the
+    core-time bound the lower, and 1000 / its ms is then out of reach. ``stages_ms`` and
+    ``stages_cpu_ms`` are :func:`_pipeline_latency`'s ``stages`` and ``stages_cpu``.
+    """
+    if cores < 1:
+        raise ValueError(f"_compute_bound: cores must be >= 1, got {cores}")
+    wall, cpu = _two_stages(stages_ms), _two_stages(stages_cpu_ms)
+    core_ms = sum(cpu.values())
+    if not core_ms > 0:
+        raise ValueError(f"_compute_bound: the stages' CPU ms {cpu} sum to {core_ms}, not > 0")
+    stage_bound = 1e3 / max(wall.values())
+    core_bound = cores * 1e3 / core_ms
+    bound = min(stage_bound, core_bound)
+    return {
+        "fps_full_engine_compute_bound": bound,
+        "fps_full_engine_core_time_bound": core_bound,
+        "fps_full_engine_bound_by": "core time" if core_bound < stage_bound else "slowest stage",
+        "fps_full_engine_stages_cpu_ms": cpu,
+        "fps_full_engine_cores": cores,
+        "fps_full_engine_over_compute_bound": fps["fps"] / bound,
+        "fps_full_engine_over_compute_bound_min": fps["fps_min"] / bound,
+        "fps_full_engine_over_compute_bound_max": fps["fps_max"] / bound,
     }
 
 
@@ -409,6 +490,7 @@ def measure_engine(
         "latency_ms_full_engine_stream_min": lat["stream_ms_min"],
         "latency_ms_full_engine_stream_max": lat["stream_ms_max"],
         "latency_full_engine_stages_ms": lat["stages"],
+        "latency_full_engine_stages_cpu_ms": lat["stages_cpu"],
         "engine_over_torch_fp32": full_t[chosen]["over_torch_fp32"]["x"],
         "engine_over_torch_fp32_min": full_t[chosen]["over_torch_fp32"]["x_min"],
         "engine_over_torch_fp32_max": full_t[chosen]["over_torch_fp32"]["x_max"],
@@ -416,8 +498,10 @@ def measure_engine(
         "fps_full_engine_min": best_fps["fps_min"],
         "fps_full_engine_max": best_fps["fps_max"],
         "fps_full_engine_config": fps_config,
-        # The slowest stage bounds the overlapped pipeline at 1000 / its ms frames per second.
+        # The slowest stage bounds the overlapped pipeline at 1000 / its ms frames per second,
+        # and the cores (the ones this process may use) at cores * 1000 / its core-ms per frame.
         **_stage_bound(best_fps, lat["stages"]),
+        **_compute_bound(best_fps, lat["stages"], lat["stages_cpu"], threads),
         "engine_model_fraction_of_peak": of_peak[""],
         # the slowest model pass gives the lowest fraction, the fastest the highest
         "engine_model_fraction_of_peak_min": of_peak["_max"],

@@ -84,6 +84,13 @@ TARGETS: dict[str, tuple[str | None, float | None, str, str]] = {
         "x",
         "fps_full_engine / (1000 / the slowest stage's ms): 1 = stages overlap fully",
     ),
+    "fps_full_engine_over_compute_bound": (
+        ">=",
+        0.90,
+        "x",
+        "fps_full_engine / min(1000 / the slowest stage's ms, cores * 1000 / the stages' "
+        "CPU ms per frame summed): 1 = the stages use what the cores allow",
+    ),
     "peak_rss_gib": (None, None, "GiB", "peak RSS, training 219x1152 batch 12"),
     "cache_bytes_per_frame": (None, None, "B", "cache size per frame, loader preset"),
     "cache_bytes_per_frame_full": (None, None, "B", "cache size per frame, 219x1152"),
@@ -106,6 +113,7 @@ OPTIONAL = frozenset(
         "fps_full_engine",
         "engine_model_fraction_of_peak",
         "fps_full_engine_over_stage_bound",
+        "fps_full_engine_over_compute_bound",
         "gemm_peak_gops_int8",
         # bf16 training steps: left out where bf16 is emulated (bench/gemm.py)
         "flops_fraction_of_gemm_peak_bf16",
