@@ -57,9 +57,9 @@ def cpu_slug(machine: Mapping[str, Any]) -> str:
     """``amd-epyc-avx2``: a ``host_cpu()`` block's model name, lower case and without marks,
     clock or "Processor", then its widest vector extension (amx, avx512, avx2), as the names
     of the other files in docs/results/bench/."""
-    model = str(machine.get("cpu_model") or "unknown-cpu").lower()
+    model = str(machine.get("cpu_model") or "unknown").lower()
     model = re.sub(r"\((r|tm)\)|@.*$|\b(processor|cpu)\b", " ", model)
-    slug = "-".join(re.findall(r"[a-z0-9]+", model)) or "unknown-cpu"
+    slug = "-".join(re.findall(r"[a-z0-9]+", model)) or "unknown"
     flags = machine.get("cpu_flags") or {}
     simd = next((s for s, f in (("amx", "amx_tile"), ("avx512", "avx512f"), ("avx2", "avx2"))
                  if flags.get(f)), None)  # fmt: skip

@@ -127,7 +127,9 @@ def test_bench_tables_name_cpu_commit_and_date():
     for path in bench:
         data = json.loads(path.read_text())
         prov = data.get("provenance")
-        if prov is None or data.get("benchmark") == "bench_train_step":
+        # Files with a table of their own: the training-step options (PERFORMANCE.md), the
+        # augmentation figures (CONFIGURATION.md, test_docs_tables_figures.py).
+        if prov is None or data.get("benchmark") in ("bench_train_step", "bench_augment"):
             continue
         row = next(
             line for line in text.splitlines() if f"({path.name})" in line or path.name in line

@@ -5,6 +5,8 @@ from __future__ import annotations
 from collections.abc import Callable
 from pathlib import Path
 
+from egofusion.report.docs_tables.augment import augment_figures
+from egofusion.report.docs_tables.imu import imu_drift
 from egofusion.report.docs_tables.performance import bench_by_cpu, train_step_options
 from egofusion.report.docs_tables.readme import fresh_clone, main_job_table, results_at_a_glance
 from egofusion.report.docs_tables.results import STUDIES
@@ -13,6 +15,7 @@ from egofusion.report.docs_tables.studies import _study_block, robustness_table
 README, STUDIES_MD = Path("README.md"), Path("docs/STUDIES.md")
 EVALUATION, PERFORMANCE = Path("docs/EVALUATION.md"), Path("docs/PERFORMANCE.md")
 REAL_KITTI = Path("docs/REAL_KITTI.md")
+DATA, CONFIGURATION = Path("docs/DATA.md"), Path("docs/CONFIGURATION.md")
 
 # (page, block name) -> generator(root, page) -> the block's text.
 BLOCKS: dict[tuple[Path, str], Callable[[Path, Path], str]] = {
@@ -23,5 +26,7 @@ BLOCKS: dict[tuple[Path, str], Callable[[Path, Path], str]] = {
     (EVALUATION, "robustness"): robustness_table,
     (PERFORMANCE, "bench-by-cpu"): bench_by_cpu,
     (PERFORMANCE, "train-step-options"): train_step_options,
+    (DATA, "imu-drift"): imu_drift,
+    (CONFIGURATION, "augment-figures"): augment_figures,
 }
 PAGES: tuple[Path, ...] = tuple(dict.fromkeys(p for p, _ in BLOCKS))
