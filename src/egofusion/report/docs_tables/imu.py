@@ -119,7 +119,7 @@ def imu_drift(root: Path, page: Path) -> str:
     lines += [
         "",
         f"Measured over predicted drift after {g['span_s']:g} s on "
-        f"{_label(g)}, RMS over {g['seeds']} seeds: heading, one gyro term at a time, {terms}; "
+        f"{_label(g)}, RMS over {g['seeds']} seeds: heading, each gyro term alone and all together, {terms}; "
         f"position, the accelerometer's white noise alone, {a['ratio']:.2f}.",
         "",
         f"*From {f.source(page)}: `{f.provenance.get('command', '')}`, "
