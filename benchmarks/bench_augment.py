@@ -26,11 +26,9 @@ from __future__ import annotations
 
 import argparse
 import os
-import re
 import statistics
 import time
 import warnings
-from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -44,6 +42,7 @@ from egofusion.bench.suite import host_info
 from egofusion.data.datamodule import EgoMotionDataModule
 from egofusion.data.flow import compute_flow
 from egofusion.evaluation.degrade import DEFAULT_STRENGTHS, parse_degradations
+from egofusion.hardware import cpu_slug
 from egofusion.provenance import provenance
 
 REPO = Path(__file__).resolve().parents[1]
@@ -51,19 +50,6 @@ CONF = REPO / "conf" / "augment"
 BENCH = REPO / "docs" / "results" / "bench"
 ARMS = ("none", "dissertation", "strong")
 KITTI_CROP = (1216, 352)  # (width, height): the default preset's crop at KITTI's full size
-
-
-def cpu_slug(machine: Mapping[str, Any]) -> str:
-    """``amd-epyc-avx2``: a ``host_cpu()`` block's model name, lower case and without marks,
-    clock or "Processor", then its widest vector extension (amx, avx512, avx2), as the names
-    of the other files in docs/results/bench/."""
-    model = str(machine.get("cpu_model") or "unknown").lower()
-    model = re.sub(r"\((r|tm)\)|@.*$|\b(processor|cpu)\b", " ", model)
-    slug = "-".join(re.findall(r"[a-z0-9]+", model)) or "unknown"
-    flags = machine.get("cpu_flags") or {}
-    simd = next((s for s, f in (("amx", "amx_tile"), ("avx512", "avx512f"), ("avx2", "avx2"))
-                 if flags.get(f)), None)  # fmt: skip
-    return f"{slug}-{simd}" if simd else slug
 
 
 def datamodule(cache_dir: str, arm: str) -> EgoMotionDataModule:

@@ -21,6 +21,21 @@ def test_host_cpu_names_the_model_and_the_flags_of_interest():
         hardware.native_precision("fp8")
 
 
+def test_cpu_slug_names_the_model_and_the_widest_vector_extension():
+    xeon = {"cpu_model": "Intel(R) Xeon(R) Processor @ 2.00GHz", "cpu_flags": {"avx512f": True}}
+    assert hardware.cpu_slug(xeon) == "intel-xeon-avx512"
+    amx = {
+        "cpu_model": "Intel(R) Xeon(R) Platinum 8480+",
+        "cpu_flags": {"avx512f": 1, "amx_tile": 1},
+    }
+    assert hardware.cpu_slug(amx) == "intel-xeon-platinum-8480-amx"
+    epyc = {"cpu_model": "AMD EPYC 7B13 64-Core Processor", "cpu_flags": {"avx2": True}}
+    assert hardware.cpu_slug(epyc) == "amd-epyc-7b13-64-core-avx2"
+    assert hardware.cpu_slug({"cpu_model": "AMD EPYC", "cpu_flags": {"avx2": False}}) == "amd-epyc"
+    assert hardware.cpu_slug({}) == "unknown"
+    assert hardware.cpu_slug(hardware.host_cpu())  # this CPU's block has a name
+
+
 def test_classify_needs_both_a_missing_instruction_and_a_slow_probe(monkeypatch):
     monkeypatch.setattr(hardware, "cpu_flags", lambda: frozenset({"avx2", "fma"}))
     bf16 = hardware.classify("bf16", 0.29, 116.0)  # the AVX2 EPYC of issue 24

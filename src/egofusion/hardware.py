@@ -14,7 +14,9 @@ from __future__ import annotations
 
 import functools
 import platform
+import re
 import time
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -25,6 +27,7 @@ __all__ = [
     "cpu_flags",
     "native_precision",
     "host_cpu",
+    "cpu_slug",
     "probe_gemm_gflops",
     "precision_status",
     "classify",
@@ -100,6 +103,19 @@ def host_cpu() -> dict[str, Any]:
         "cpu_flags": {f: f in flags for f in FLAGS_OF_INTEREST},
         "native": {p: native_precision(p) for p in NATIVE_FLAGS},
     }
+
+
+def cpu_slug(machine: Mapping[str, Any]) -> str:
+    """``amd-epyc-avx2``: a :func:`host_cpu` block's model name, lower case and without marks,
+    clock or "Processor", then its widest vector extension (amx, avx512, avx2), as the names
+    of the files in docs/results/bench/."""
+    model = str(machine.get("cpu_model") or "unknown").lower()
+    model = re.sub(r"\((r|tm)\)|@.*$|\b(processor|cpu)\b", " ", model)
+    slug = "-".join(re.findall(r"[a-z0-9]+", model)) or "unknown"
+    flags = machine.get("cpu_flags") or {}
+    simd = next((s for s, f in (("amx", "amx_tile"), ("avx512", "avx512f"), ("avx2", "avx2"))
+                 if flags.get(f)), None)  # fmt: skip
+    return f"{slug}-{simd}" if simd else slug
 
 
 def probe_gemm_gflops(precision: str, n: int = PROBE_N, repeats: int = 3) -> float:
