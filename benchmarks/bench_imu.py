@@ -1,6 +1,6 @@
 """What the IMU branch costs a training step: every fusion stage with and without the imu.
 
-    python benchmarks/bench_imu.py [--reps 10] [--threads 1] [--json OUT.json]
+    OMP_NUM_THREADS=1 python benchmarks/bench_imu.py [--reps 10] [--threads 1] [--out imu.json]
 
 Each model is built from the real configs (``fusion=<stage>``, the default encoder resnet18
 and per-DoF heads; ``data.modalities`` rgb, flow, depth, then the same plus imu with its
@@ -9,25 +9,38 @@ batches of the CPU default preset's shapes (crop 27x144, batch 12; imu ``(12, 11
 figure is the median milliseconds of one step (forward, loss, backward, fused AdamW) over
 ``--reps`` steps after two warm-up steps, the arms of a stage interleaved step by step so that
 load from other processes falls on all of them alike; the range is min-max over the steps.
+Each imu arm's step over the stage's rgb+flow+depth step is taken step by step (paired).
+
+Writes ``docs/results/bench/imu_<cpu>_<date>.json`` (atomically; ``--out`` elsewhere) with
+the host block of ``egofusion-bench`` (1-minute load average at the start and the end), every
+step's time and a provenance block.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
-import platform
+import os
 import statistics
 import time
 from pathlib import Path
+from typing import Any
 
 import torch
 from hydra import compose, initialize_config_dir
 from hydra.core.global_hydra import GlobalHydra
 from hydra.utils import instantiate
 
+from egofusion.bench.report import write_json
+from egofusion.bench.stats import paired_ratios, spread
+from egofusion.bench.suite import host_info
+from egofusion.hardware import cpu_slug
 from egofusion.models.loss import PoseLoss
+from egofusion.provenance import provenance
 
-CONF = str(Path(__file__).resolve().parents[1] / "conf")
+REPO = Path(__file__).resolve().parents[1]
+CONF = str(REPO / "conf")
+BENCH = REPO / "docs" / "results" / "bench"
+BASE = "rgb+flow+depth"
 H, W, B = 27, 144, 12
 ARMS = {
     "rgb+flow+depth": ["data.modalities=[rgb,flow,depth]"],
@@ -55,7 +68,7 @@ def batch_for(model: torch.nn.Module) -> dict[str, torch.Tensor]:
     return batch
 
 
-def measure(stage: str, reps: int) -> dict[str, dict[str, float]]:
+def measure(stage: str, reps: int) -> dict[str, dict[str, Any]]:
     torch.manual_seed(0)
     loss = PoseLoss()
     arms = {}
@@ -73,38 +86,66 @@ def measure(stage: str, reps: int) -> dict[str, dict[str, float]]:
             opt.step()
             if i >= 2:
                 times.append(time.perf_counter() - t0)
-    return {
-        name: {
+    base = [t * 1000 for t in arms[BASE][3]]
+    out = {}
+    for name, (model, _, _, times) in arms.items():
+        ms = [t * 1000 for t in times]
+        over = paired_ratios(ms, base)
+        out[name] = {
             "parameters": sum(p.numel() for p in model.parameters()),
-            "step_ms": statistics.median(times) * 1000,
-            "min_ms": min(times) * 1000,
-            "max_ms": max(times) * 1000,
+            "step_ms": statistics.median(ms),
+            "min_ms": min(ms),
+            "max_ms": max(ms),
+            **spread("step_over_base", over),
+            "step_ms_per_rep": ms,
+            "step_over_base_per_rep": over,
         }
-        for name, (model, _, _, times) in arms.items()
-    }
+    return out
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--reps", type=int, default=10)
     parser.add_argument("--threads", type=int, default=1)
-    parser.add_argument("--json", type=Path, default=None)
+    parser.add_argument(
+        "--out", type=Path, help="the JSON (default: docs/results/bench/imu_<cpu>_<date>.json)"
+    )
     parser.add_argument("--stages", nargs="+", default=["early", "intermediate", "late"])
     args = parser.parse_args()
+    started = time.time()
     torch.set_num_threads(args.threads)
+    host = host_info()  # after the thread count is set: the block records it
     results = {stage: measure(stage, args.reps) for stage in args.stages}
-    print(f"cpu: {platform.processor() or platform.machine()}, torch threads {args.threads}")
+    if hasattr(os, "getloadavg"):
+        host["loadavg_1min_end"] = os.getloadavg()[0]
+    result = {
+        "benchmark": "bench_imu",
+        "input_hw": [H, W],
+        "batch_size": B,
+        "imu_window": [11, 6],
+        "threads": args.threads,
+        "reps": args.reps,
+        "arms": dict(ARMS),
+        "base": BASE,
+        "stages": results,
+        "host": host,
+        "provenance": provenance(started=started),
+    }
+    print(f"CPU: {host['cpu_model']}, torch threads {args.threads}, {args.reps} steps an arm")
     print(f"{'stage':<14}{'arm':<16}{'parameters':>12}{'step ms':>9}{'range ms':>14}{'vs base':>9}")
     for stage, arms in results.items():
-        base = arms["rgb+flow+depth"]["step_ms"]
         for name, r in arms.items():
             span = f"{r['min_ms']:.0f}-{r['max_ms']:.0f}"
             print(
                 f"{stage:<14}{name:<16}{r['parameters']:>12,}{r['step_ms']:>9.1f}{span:>14}"
-                f"{r['step_ms'] / base:>8.2f}x"
+                f"{r['step_over_base']:>8.2f}x"
             )
-    if args.json:
-        args.json.write_text(json.dumps(results, indent=2))
+    load = host.get("loadavg_1min"), host.get("loadavg_1min_end")
+    print(f"1-minute load average at the start / end: {load[0]} / {load[1]}")
+    day = result["provenance"]["end"][:10]
+    out = args.out or BENCH / f"imu_{cpu_slug(host)}_{day}.json"
+    write_json(out, result)
+    print(f"wrote {out}")
 
 
 if __name__ == "__main__":

@@ -1,7 +1,7 @@
 """What temporal context costs per training step: temporal=none vs gru vs transformer.
 
     OMP_NUM_THREADS=1 python benchmarks/bench_temporal.py [--repeats 7] [--steps 3]
-        [--json out.json]
+        [--out temporal.json]
 
 One training step (zero_grad, forward, loss on every pair, backward, fused AdamW) of the
 default model (intermediate fusion, two ResNet18s, per-DoF heads; ``egofusion.bench.models``)
@@ -13,10 +13,16 @@ at the CPU preset's crop (27x144), on random batches, one torch thread:
   conf/temporal/<kind>.yaml), 12 windows of 5 pairs.
 
 Arms are interleaved repetition by repetition (load on the machine weighs on all alike);
-reported: the median step ms with its range, ms per pair, and each temporal arm's step over
-``none_b60``'s (paired per repetition). ``temporal_layers_only`` times the wrapper's own
-layers (forward + backward on (12, 5, F) features) apart, since on a loaded machine their few
-milliseconds drown in the encoders' spread. The CPU model heads the output.
+reported: the median step ms with its range, ms per pair, each temporal arm's step over
+``none_b60``'s (the same 60 pairs in one step) and its epoch over the per-pair model's at 12
+pairs a step (one window step against T ``none_b12`` steps), both paired per repetition.
+``temporal_layers_only`` times the wrapper's own layers (forward + backward on (12, 5, F)
+features) apart, since on a loaded machine their few milliseconds drown in the encoders' spread.
+
+Writes ``docs/results/bench/temporal_<cpu>_<date>.json`` (atomically; ``--out`` elsewhere) with
+the host block of ``egofusion-bench`` (1-minute load average at the start and the end), every
+repetition's step and ratio and a provenance block; docs/CONFIGURATION.md's temporal cost
+block is generated from the newest such file (``python -m egofusion.report.docs_tables --write``).
 """
 
 from __future__ import annotations
@@ -24,13 +30,16 @@ from __future__ import annotations
 import argparse
 import copy
 import json
+import os
 import sys
 import time
 from pathlib import Path
 
 import yaml
 
-CONF = Path(__file__).resolve().parents[1] / "conf" / "temporal"
+REPO = Path(__file__).resolve().parents[1]
+CONF = REPO / "conf" / "temporal"
+BENCH = REPO / "docs" / "results" / "bench"
 HW = (27, 144)  # the CPU preset's crop (benchmarks/bench_train_step.py --size cpu)
 BATCH, WINDOW = 12, 5
 ARMS = ("none_b12", "none_b60", "gru", "transformer")
@@ -95,18 +104,22 @@ def main(argv: list[str] | None = None) -> int:
     import torch
 
     from egofusion.bench.models import build_model, pose_loss, train_step
+    from egofusion.bench.report import write_json
     from egofusion.bench.stats import paired_ratios, spread
-    from egofusion.hardware import host_cpu
+    from egofusion.bench.suite import host_info
+    from egofusion.hardware import cpu_slug
     from egofusion.provenance import provenance
 
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--repeats", type=int, default=7)
     p.add_argument("--steps", type=int, default=3, help="timed steps per repetition")
-    p.add_argument("--json", type=Path)
+    p.add_argument(
+        "--out", type=Path, help="the JSON (default: docs/results/bench/temporal_<cpu>_<date>.json)"
+    )
     a = p.parse_args(argv)
     started = time.time()
     torch.set_num_threads(1)
-    host = {**host_cpu(), "torch": torch.__version__, "threads": torch.get_num_threads()}
+    host = host_info()  # after the thread count is set: the block records it
     print(json.dumps({"host": host}), file=sys.stderr)
     torch.manual_seed(0)
     stage = build_model("resnet18")
@@ -127,50 +140,74 @@ def main(argv: list[str] | None = None) -> int:
         print(f"repeat {r + 1}/{a.repeats} done", file=sys.stderr)
     result = {
         "benchmark": "bench_temporal",
-        "host": host,
+        "model": "intermediate fusion, rgb | flow+depth, 2x resnet18, per-DoF heads",
         "input_hw": list(HW),
         "batch_size": BATCH,
         "window": WINDOW,
+        "features": stage.in_features,
+        "threads": torch.get_num_threads(),
         "steps_per_repeat": a.steps,
         "repeats": a.repeats,
         "temporal": {k: temporal_arguments(k) for k in ("gru", "transformer")},
         "arms": {},
     }
-    base = runs["none_b60"]["ms"]
+    base, per_pair = runs["none_b60"]["ms"], runs["none_b12"]["ms"]
+    per_pair_epoch = [WINDOW * x for x in per_pair]  # T steps of 12 pairs: one window step's
     for arm in ARMS:
         ms = runs[arm]["ms"]
         pairs = runs[arm]["batch"]["target"].shape[:-1].numel()
-        params = sum(p.numel() for p in runs[arm]["model"].parameters())
-        result["arms"][arm] = {
+        over_b60 = paired_ratios(ms, base)
+        entry = {
             "pairs_per_step": pairs,
-            "parameters": params,
+            "parameters": sum(p.numel() for p in runs[arm]["model"].parameters()),
             **spread("step_ms", ms),
-            "ms_per_pair": round(sorted(ms)[len(ms) // 2] / pairs, 2),
-            **spread("step_over_none_b60", paired_ratios(ms, base)),
-            "step_ms_per_repeat": [round(x, 1) for x in ms],
+            "ms_per_pair": spread("step_ms", ms)["step_ms"] / pairs,
+            **spread("step_over_none_b60", over_b60),
+            "step_ms_per_repeat": ms,
+            "step_over_none_b60_per_repeat": over_b60,
         }
-    result["temporal_layers_only"] = {
-        k: spread("fwd_bwd_ms", layers_ms(k, stage, a.repeats)) for k in ("gru", "transformer")
-    }
+        if arm in ("gru", "transformer"):
+            over_epoch = paired_ratios(ms, per_pair_epoch)
+            entry |= {
+                **spread("epoch_over_none_b12", over_epoch),
+                "epoch_over_none_b12_per_repeat": over_epoch,
+            }
+        result["arms"][arm] = entry
+    result["temporal_layers_only"] = {}
+    for kind in ("gru", "transformer"):
+        ms = layers_ms(kind, stage, a.repeats)
+        result["temporal_layers_only"][kind] = {
+            **spread("fwd_bwd_ms", ms),
+            "fwd_bwd_ms_per_repeat": ms,
+        }
+    if hasattr(os, "getloadavg"):
+        host["loadavg_1min_end"] = os.getloadavg()[0]
+    result["host"] = host
     result["provenance"] = provenance(started=started)
-    text = json.dumps(result, indent=1, default=float)
-    if a.json:
-        a.json.write_text(text + "\n")
-    print(text)
-    print(f"CPU: {host['cpu_model']}", file=sys.stderr)
+
+    print(f"CPU: {host['cpu_model']}, 1 thread, {a.repeats} repeats x {a.steps} steps")
     for arm, v in result["arms"].items():
+        epoch = (
+            f"  epoch x{v['epoch_over_none_b12']:.3f} of none_b12"
+            if "epoch_over_none_b12" in v
+            else ""
+        )
         print(
             f"{arm:12s} {v['step_ms']:8.1f} ms [{v['step_ms_min']:.1f} .. {v['step_ms_max']:.1f}]"
             f"  {v['ms_per_pair']:6.2f} ms/pair  x{v['step_over_none_b60']:.3f} of none_b60"
-            f"  {v['parameters'] / 1e6:.2f} M params",
-            file=sys.stderr,
+            f"{epoch}  {v['parameters'] / 1e6:.2f} M params"
         )
     for kind, v in result["temporal_layers_only"].items():
         print(
             f"{kind:12s} temporal layers alone: {v['fwd_bwd_ms']:.2f} ms "
-            f"[{v['fwd_bwd_ms_min']:.2f} .. {v['fwd_bwd_ms_max']:.2f}] forward + backward",
-            file=sys.stderr,
+            f"[{v['fwd_bwd_ms_min']:.2f} .. {v['fwd_bwd_ms_max']:.2f}] forward + backward"
         )
+    load = host.get("loadavg_1min"), host.get("loadavg_1min_end")
+    print(f"1-minute load average at the start / end: {load[0]} / {load[1]}")
+    day = result["provenance"]["end"][:10]
+    out = a.out or BENCH / f"temporal_{cpu_slug(host)}_{day}.json"
+    write_json(out, result)
+    print(f"wrote {out}")
     return 0
 
 

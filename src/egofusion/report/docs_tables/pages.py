@@ -11,6 +11,7 @@ from egofusion.report.docs_tables.performance import bench_by_cpu, train_step_op
 from egofusion.report.docs_tables.readme import fresh_clone, main_job_table, results_at_a_glance
 from egofusion.report.docs_tables.results import STUDIES
 from egofusion.report.docs_tables.studies import _study_block, robustness_table
+from egofusion.report.docs_tables.temporal import temporal_cost
 
 README, STUDIES_MD = Path("README.md"), Path("docs/STUDIES.md")
 EVALUATION, PERFORMANCE = Path("docs/EVALUATION.md"), Path("docs/PERFORMANCE.md")
@@ -28,5 +29,6 @@ BLOCKS: dict[tuple[Path, str], Callable[[Path, Path], str]] = {
     (PERFORMANCE, "train-step-options"): train_step_options,
     (DATA, "imu-drift"): imu_drift,
     (CONFIGURATION, "augment-figures"): augment_figures,
+    (CONFIGURATION, "temporal-cost"): temporal_cost,
 }
 PAGES: tuple[Path, ...] = tuple(dict.fromkeys(p for p, _ in BLOCKS))
