@@ -215,7 +215,7 @@ def test_a_malformed_line_names_file_and_line(drive_files):
     f = drive_files
     bad = f["oxts"] / "data" / "0000000100.txt"  # inside the sequence's frames
     bad.write_text(" ".join(["1.0"] * 29) + "\n")
-    with pytest.raises(KittiFormatError, match=r"0000000100\.txt:1: expected 30 finite numbers.*"
+    with pytest.raises(KittiFormatError, match=r"0000000100\.txt:1: expected 30 finite number.*"
                        r"got 29 field"):  # fmt: skip
         _build(f)
     bad.write_text(" ".join(["1.0"] * 29 + ["nan"]) + "\n")

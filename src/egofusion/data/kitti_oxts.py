@@ -56,7 +56,7 @@ from egofusion.data.kitti_imu import (
     read_imu,
     write_imu,
 )
-from egofusion.data.kitti_text import read_text
+from egofusion.data.kitti_text import numeric_lines, read_text
 
 __all__ = [
     "RawDrive",
@@ -208,28 +208,13 @@ def read_oxts_file(path: PathLike) -> np.ndarray:
     """One raw ``oxts/data/NNNNNNNNNN.txt``: one line of the 30 OXTS fields -> ``(30,)``."""
     path = Path(path)
     n = len(OXTS_FIELDS)
-    lines = read_text(path, f"one line of {n} OXTS fields (KITTI raw dataformat)").splitlines()
-    while lines and not lines[-1].strip():
-        lines.pop()
-    if len(lines) != 1:
-        at = 1 if not lines else 2
+    rows = numeric_lines(path, n, "the OXTS fields lat lon alt ... orimode, KITTI raw dataformat")
+    if len(rows) != 1:
         raise KittiFormatError(
-            f"{path}:{at}: expected exactly one line of {n} OXTS fields, the file has "
-            f"{len(lines)} line(s)"
+            f"{path}:{2 if len(rows) else 1}: expected exactly one line of {n} OXTS fields, the "
+            f"file has {len(rows)} line(s)"
         )
-    parts = lines[0].split()
-    try:
-        if len(parts) != n:
-            raise ValueError
-        row = [float(p) for p in parts]
-        if not all(math.isfinite(v) for v in row):
-            raise ValueError
-    except ValueError:
-        raise KittiFormatError(
-            f"{path}:1: expected {n} finite numbers (lat lon alt roll pitch yaw ... orimode, "
-            f"KITTI raw dataformat), got {len(parts)} field(s): {lines[0].strip()[:80]!r}"
-        ) from None
-    return np.asarray(row, dtype=np.float64)
+    return rows[0]
 
 
 def _data_files(data_dir: Path, n_expected: int, times_path: Path) -> list[Path]:
