@@ -14,7 +14,12 @@ predicted, never trained or scored on.
 
 Each modality is read, augmented and normalised as its declaration says
 (:mod:`egofusion.modalities`): rows from the cache -> ``to_tensor`` -> (training only) one
-augmentation draw -> ``normalizer``. All statistics come from the training split only
+augmentation draw -> ``normalizer``. The DataLoader fetches a batch at once
+(:meth:`FrameDataset.__getitems__`, in its worker or in the main process): the draws are made
+sample by sample (the torch RNG calls of :meth:`FrameDataset.sample`, in its order), each
+modality's draws are then applied to the whole batch by its declaration's
+``augmentation_batch`` (without one: to each sample while drawing), and the batch is
+normalised; ``dataset[i]`` is a batch of one. All statistics come from the training split only
 (:func:`compute_norm_stats` on the training indices). For the dissertation's three (§3.2):
 
 - RGB: ``/255``, then (training only) the ``augment=`` arm's photometric draw on the
@@ -249,6 +254,9 @@ class FrameDataset(Dataset):
             for m, d in declared.items()
         }
         self._next = {m: d.next_name for m, d in declared.items() if pair_rgb and d.next_name}
+        self._batched = {
+            m: d.augmentation_batch for m, d in declared.items() if d.augmentation_batch
+        }
 
     def __len__(self) -> int:
         return len(self.indices)
@@ -274,23 +282,88 @@ class FrameDataset(Dataset):
         return draws
 
     def __getitem__(self, i: int) -> dict[str, Any]:
-        return self.sample(i, self.make_photometric())
+        return self.__getitems__([i])[0]
+
+    def __getitems__(self, indices: Sequence[int]) -> list[dict[str, Any]]:
+        """Samples ``indices`` as the DataLoader fetches a batch (in its worker, or in the main
+        process with ``num_workers=0``): per sample, in order, one draw per modality
+        (:meth:`make_photometric`) and its rows; then each modality's draws applied to the
+        whole batch at once (its ``augmentation_batch``) and the batch normalised.
+
+        The draws are those of drawing sample by sample (the same torch RNG calls in the same
+        order), and the samples equal :meth:`sample` with them, bitwise but for the steps a
+        declaration's ``augmentation_batch`` says match to float32 rounding (rgb's blur).
+        """
+        draws, rows = [], []
+        for i in indices:
+            d = self.make_photometric()
+            rows.append(self.read_rows(i, d))
+            draws.append(d)
+        batch = {m: torch.stack([r[m] for r in rows]).unsqueeze(1) for m in self.modalities}
+        batch = self.finish_batch(batch, draws)  # (B, 1, k, *row)
+        return [
+            self._pack(i, {m: x[b, 0] for m, x in batch.items()}) for b, i in enumerate(indices)
+        ]
+
+    def read_rows(
+        self, i: int, photometric: Mapping[str, Callable[[torch.Tensor], torch.Tensor]] | None
+    ) -> dict[str, torch.Tensor]:
+        """Sample ``i``'s rows ``(k, *row)`` of each modality, as tensors, unnormalised; a
+        modality whose declaration has no ``augmentation_batch`` gets its draw here, per sample
+        (the others in :meth:`finish_batch`)."""
+        seq, t = self.indices[i]
+        e = self.entries[seq]
+        out: dict[str, torch.Tensor] = {}
+        for m in self.modalities:
+            stop = t + 2 if m in self._next else t + 1
+            x = get_modality(m).to_tensor(e.array(m)[t:stop])  # (k, *row)
+            if photometric is not None and m in photometric and m not in self._batched:
+                x = photometric[m](x)
+            out[m] = x
+        return out
+
+    def finish_batch(
+        self,
+        batch: Mapping[str, torch.Tensor],
+        draws: Sequence[Mapping[str, Callable[[torch.Tensor], torch.Tensor]] | None],
+    ) -> dict[str, torch.Tensor]:
+        """``(B, T, k, *row)`` rows of each modality (from :meth:`read_rows`) with ``draws[b]``
+        the draws of sample ``b`` (None: none) -> augmented by the modalities'
+        ``augmentation_batch`` and normalised, same shapes."""
+        out: dict[str, torch.Tensor] = {}
+        for m, x in batch.items():
+            apply = self._batched.get(m)
+            if apply is not None and draws and all(d is not None and m in d for d in draws):
+                x = apply([d[m] for d in draws], x)  # type: ignore[index]
+            flat = x.reshape(-1, *x.shape[3:])  # (B * T * k, *row): rows, as normalizers take
+            out[m] = self._normalize[m](flat).reshape(x.shape)
+        return out
 
     def sample(
         self,
         i: int,
         photometric: Mapping[str, Callable[[torch.Tensor], torch.Tensor]] | None = None,
     ) -> dict[str, Any]:
-        """Sample ``i`` with given augmentation draws (None: none)."""
+        """Sample ``i`` with given augmentation draws (None: none), each applied to this sample
+        alone and normalised alone: what a batch of one gives, and the reference
+        :meth:`__getitems__` is tested against (``tests/test_augment.py``)."""
         seq, t = self.indices[i]
         e = self.entries[seq]
-        out: dict[str, Any] = {}
+        out: dict[str, torch.Tensor] = {}
         for m in self.modalities:
             stop = t + 2 if m in self._next else t + 1
             x = get_modality(m).to_tensor(e.array(m)[t:stop])  # (k, *row)
             if photometric is not None and m in photometric:
                 x = photometric[m](x)
-            x = self._normalize[m](x)
+            out[m] = self._normalize[m](x)
+        return self._pack(i, out)
+
+    def _pack(self, i: int, rows: Mapping[str, torch.Tensor]) -> dict[str, Any]:
+        """The sample dict of index ``i`` from its normalised ``(k, *row)`` rows."""
+        seq, t = self.indices[i]
+        e = self.entries[seq]
+        out: dict[str, Any] = {}
+        for m, x in rows.items():
             out[m] = x[0]
             if m in self._next:
                 out[self._next[m]] = x[1]
@@ -351,15 +424,40 @@ class SequenceWindowDataset(Dataset):
         return len(self.windows)
 
     def __getitem__(self, i: int) -> dict[str, Any]:
-        photometric = self.frame_dataset.make_photometric()
-        samples = [self.frame_dataset.sample(k, photometric) for k in self.windows[i]]
-        out: dict[str, Any] = {}
-        for key, v in samples[0].items():
-            if isinstance(v, torch.Tensor):
-                out[key] = torch.stack([s[key] for s in samples])  # (T, ...)
-            else:
-                out[key] = v
+        return self.__getitems__([i])[0]
+
+    def __getitems__(self, indices: Sequence[int]) -> list[dict[str, Any]]:
+        """Windows ``indices`` as the DataLoader fetches a batch: per window, in order, one draw
+        (:meth:`FrameDataset.make_photometric`) and the rows of its samples; then the batch's
+        ``(B, T, k, *row)`` rows augmented and normalised at once
+        (:meth:`FrameDataset.finish_batch`)."""
+        fd = self.frame_dataset
+        draws, rows = [], []
+        for i in indices:
+            d = fd.make_photometric()
+            rows.append([fd.read_rows(k, d) for k in self.windows[i]])
+            draws.append(d)
+        batch = {
+            m: torch.stack([torch.stack([r[m] for r in window]) for window in rows])
+            for m in fd.modalities
+        }
+        batch = fd.finish_batch(batch, draws)  # (B, T, k, *row)
+        out = []
+        for b, i in enumerate(indices):
+            samples = [
+                fd._pack(k, {m: x[b, t] for m, x in batch.items()})
+                for t, k in enumerate(self.windows[i])
+            ]
+            out.append(_stack(samples))
         return out
+
+
+def _stack(samples: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+    """The samples of a window as one dict: tensors stacked ``(T, ...)``, the rest the first's."""
+    out: dict[str, Any] = {}
+    for key, v in samples[0].items():
+        out[key] = torch.stack([s[key] for s in samples]) if isinstance(v, torch.Tensor) else v
+    return out
 
 
 def raw_frames(dataset: FrameDataset | SequenceWindowDataset) -> set[Index]:

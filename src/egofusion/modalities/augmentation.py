@@ -19,11 +19,17 @@ private generator seeded by one draw, so a draw costs the global stream a fixed 
 numbers whatever the image size, and each row (frame t, t+1, every sample of a window) gets its
 own field under the draw's shared strength.
 
+A draw is applied in one of two ways, with the same result: alone, to its sample's
+``(k, *row)`` rows (``draw(x)``), or with the draws of a whole batch, to ``(B, T, k, *row)`` at
+once (a declaration's ``augmentation_batch``; :func:`per_sample` and :func:`on_samples` are its
+helpers). The dataset draws per sample and applies per batch (``data/datasets.py``).
+
 Pure Python at import (torch inside the functions), as the rest of ``modalities/``.
 """
 
 from __future__ import annotations
 
+import struct
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
@@ -38,7 +44,10 @@ __all__ = [
     "check_range",
     "check_p",
     "check_keys",
+    "checked_once",
     "field_generator",
+    "per_sample",
+    "on_samples",
 ]
 
 #: Keys of an arm that are not modality names.
@@ -129,6 +138,24 @@ def check_p(where: str, value: Any) -> float:
     return p
 
 
+def checked_once(where: str, params: Mapping[str, Any], check: Callable[[Any], Any]) -> Any:
+    """``check(params)``, kept for the next call with the same ``params`` object while it is
+    equal to what was checked: a dataset draws with the same parameters for every sample, and
+    re-checking them would cost more than the draw. The result must be read-only."""
+    key = (where, id(params))
+    hit = _CHECKED.get(key)
+    if hit is not None and hit[0] == params:
+        return hit[1]
+    value = check(params)
+    if len(_CHECKED) >= 256:
+        _CHECKED.clear()
+    _CHECKED[key] = (_plain(params), value)
+    return value
+
+
+_CHECKED: dict[tuple[str, int], tuple[Any, Any]] = {}
+
+
 def checked_steps(
     where: str,
     params: Mapping[str, Any],
@@ -165,10 +192,16 @@ def uniform(lo: float, hi: float) -> float:
 
 
 def coin(p: float) -> bool:
-    """True with probability ``p`` (one torch RNG draw)."""
+    """True with probability ``p`` (one torch RNG draw): ``torch.rand(1) < p``, compared as
+    torch compares a float32 tensor with a Python number (in float32) without a tensor op."""
     import torch
 
-    return bool(torch.rand(1) < p)
+    return float(torch.rand(1)) < _float32(p)
+
+
+def _float32(value: float) -> float:
+    """``value`` rounded to float32 (as torch rounds a Python number against a float32 tensor)."""
+    return struct.unpack("f", struct.pack("f", value))[0]
 
 
 def field_generator() -> Any:
@@ -179,3 +212,33 @@ def field_generator() -> Any:
     gen = torch.Generator()
     gen.manual_seed(int(torch.randint(0, 2**62, (1,))))
     return gen
+
+
+# --------------------------------------------------------------------------- batched applies
+
+
+def per_sample(values: Sequence[float], like: Any) -> Any:
+    """One value per sample as a ``(n, 1, ..., 1)`` tensor of ``like``'s dtype that broadcasts
+    over ``like`` (``(n, T, k, *row)``). A float32 value equals the Python float a draw holds
+    (uniform draws are float32 numbers), so ``factor * x`` is bitwise the scalar product."""
+    import torch
+
+    shape = (len(values),) + (1,) * (like.ndim - 1)
+    return torch.tensor(list(values), dtype=like.dtype).view(shape)
+
+
+def on_samples(
+    x: Any, rows: Sequence[int], fn: Callable[[Any], Any], *, inplace: bool = False
+) -> Any:
+    """``x`` (B, ...) with ``fn`` applied to the samples at positions ``rows`` (ascending) and the
+    others unchanged: ``x`` itself where ``rows`` is empty, ``fn(x)`` where it is every sample,
+    else ``x`` with those samples replaced (in place with ``inplace``, else a copy)."""
+    import torch
+
+    if not rows:
+        return x
+    if len(rows) == x.shape[0]:
+        return fn(x)
+    idx = torch.tensor(list(rows), dtype=torch.long)
+    sub = fn(x.index_select(0, idx))
+    return x.index_copy_(0, idx, sub) if inplace else x.index_copy(0, idx, sub)

@@ -20,7 +20,7 @@ import (numpy and torch only inside the functions a declaration carries), so
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -44,6 +44,8 @@ NormalizerFactory = Callable[..., Callable[[Any], Any]]
 FitStatsFn = Callable[[Any, tuple[int, int]], dict[str, Any]]
 # augmentation(params) -> one random draw, a function of (k, *row) float tensors.
 AugmentationFactory = Callable[[Mapping[str, float]], Callable[[Any], Any]]
+# augmentation_batch(draws, x (B, T, k, *row)) -> same shape: draws[b] applied to x[b, t] for each t.
+BatchAugmentation = Callable[[Sequence[Any], Any], Any]
 
 
 def _float32(raw: Any) -> Any:
@@ -92,8 +94,19 @@ class Modality:
         normalizer: ``normalizer(norm_stats, **options)`` -> the map applied after augmentation.
 
     Augmentation (training split only):
-        augmentation: ``augmentation(params)`` draws one random transform (applied to every
-            row of a sample, e.g. frames t and t+1, and every sample of a window).
+        augmentation: ``augmentation(params)`` draws one random transform for one sample (torch
+            RNG), a function of the sample's ``(k, *row)`` rows applied to every row of it
+            (frames t and t+1) and to every sample of a window, one call each, in order.
+        augmentation_batch: optional, ``augmentation_batch(draws, x)``: the draws of a batch,
+            one a sample (what ``augmentation`` returned), applied at once to ``x`` of shape
+            ``(B, T, k, *row)`` (T: the samples of a window, 1 outside windows; k: the rows of
+            a sample), returning the same shape. Its contract: the result equals
+            ``draws[b](x[b, t])`` for every ``b`` and ``t = 0 .. T-1`` in turn (a draw holding
+            a generator is advanced in that order), to float32 rounding; it draws nothing from
+            the torch RNG. The training dataset draws per sample in the loader, then applies
+            each batch's draws with it; a modality without it gets ``draws[b]`` per sample
+            while the batch is drawn (so a draw made on first use, such as imu's, keeps its
+            place in the random stream).
         augmentation_params: default ``params``.
 
     Encoding:
@@ -126,6 +139,7 @@ class Modality:
     to_tensor: Callable[[Any], Any] = _float32
     normalizer: NormalizerFactory | None = None
     augmentation: AugmentationFactory | None = None
+    augmentation_batch: BatchAugmentation | None = None
     augmentation_params: Mapping[str, float] = field(default_factory=dict)
     encoder_family: str = "cnn2d"
     encoder: str | None = None
@@ -153,6 +167,10 @@ class Modality:
             raise ValueError(f"{where}: declare exactly one of step (built-in) or compute")
         if (self.stats_shape is None) != (self.fit_stats is None):
             raise ValueError(f"{where}: stats_shape and fit_stats go together")
+        if self.augmentation_batch is not None and self.augmentation is None:
+            raise ValueError(
+                f"{where}: augmentation_batch applies augmentation's draws; declare both"
+            )
         if self.next_name is not None and (self.kind != "image" or self.rows != "frame"):
             raise ValueError(f"{where}: next_name is for per-frame images only")
         object.__setattr__(self, "key", dict(self.key))

@@ -11,27 +11,40 @@ to 0 after standardising (the mean valid depth, where they cannot be told from r
 Augmentation (training only, the ``augment=strong`` arm; none by default):
 :func:`depth_augmentation` drops a share of the valid returns and adds range noise, on metres
 before normalisation; a pixel without a return stays without one.
+:func:`depth_augmentation_batch` applies a training batch's draws at once.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from egofusion.modalities.augmentation import (
     check_keys,
+    checked_once,
     checked_steps,
     coin,
     field_generator,
+    on_samples,
+    per_sample,
     uniform,
 )
 from egofusion.modalities.base import Modality
 from egofusion.modalities.flow import mean_std
 from egofusion.modalities.registry import register_modality
 
-__all__ = ["DEPTH", "DEPTH_INVALID", "DEPTH_AUGMENT_KEYS", "fit_depth_stats", "depth_augmentation"]
+__all__ = [
+    "DEPTH",
+    "DEPTH_INVALID",
+    "DEPTH_AUGMENT_KEYS",
+    "DepthDraw",
+    "fit_depth_stats",
+    "depth_augmentation",
+    "depth_augmentation_batch",
+]
 
 DEPTH_INVALID = ("affine", "zero")
 #: Keys of :func:`depth_augmentation`: step -> its keys.
@@ -78,7 +91,53 @@ def _normalizer(norm_stats: Any, depth_invalid: str = "affine", **options: Any) 
     return normalize
 
 
-def depth_augmentation(params: Mapping[str, Any]) -> Callable[[Any], Any]:
+def _checked(params: Mapping[str, Any]) -> dict[str, dict[str, Any]]:
+    """The steps of ``params``, checked: name -> {p, ranges}; absent or p 0: none."""
+    check_keys("augment.depth", params, DEPTH_AUGMENT_KEYS)
+    return checked_steps(
+        "augment.depth",
+        params,
+        DEPTH_AUGMENT_KEYS,
+        lambda step, key: (1.0 if key == "share" else 1e3, [0.0, 0.0]),
+    )
+
+
+@dataclass(frozen=True, eq=False)
+class DepthDraw:
+    """One :func:`depth_augmentation` draw: the dropout share and the noise ``(std, per_metre)``
+    it took (None: not taken), and the generator of its masks and fields (None: nothing drawn)."""
+
+    dropout: float | None = None
+    noise: tuple[float, float] | None = None
+    gen: Any = None
+
+    def fields(self, shape: tuple[int, ...], dtype: Any) -> tuple[Any, Any]:
+        """The next ``(uniform, normal)`` fields of ``shape`` (None where a step is not taken):
+        one application's, the dropout field first (the uniform one in float32, as it always
+        was drawn)."""
+        import torch
+
+        u = None if self.dropout is None else torch.rand(shape, generator=self.gen)
+        n = None if self.noise is None else torch.randn(shape, generator=self.gen, dtype=dtype)
+        return u, n
+
+    def __call__(self, d: Any) -> Any:  # (k, 1, h, w) metres
+        import torch
+
+        if self.gen is None:
+            return d
+        u, n = self.fields(tuple(d.shape), d.dtype)
+        valid = d > 0
+        if u is not None:
+            valid = valid & (u >= self.dropout)
+        if n is not None:
+            std, per_metre = self.noise
+            sigma = std + per_metre * d
+            d = (d + sigma * n).clamp(min=_MIN_RANGE)
+        return torch.where(valid, d, torch.zeros_like(d))
+
+
+def depth_augmentation(params: Mapping[str, Any]) -> DepthDraw:
     """One depth draw (torch RNG), a function of ``(k, 1, h, w)`` metres, 0 = no return.
 
     ``params`` (the ``augment=`` arm's ``depth``; ``{}`` draws nothing and changes nothing):
@@ -94,38 +153,56 @@ def depth_augmentation(params: Mapping[str, Any]) -> Callable[[Any], Any]:
 
     Pixels without a return are never touched, so dropout and noise invent no return. Masks and
     noise come from one generator per draw: each frame of a window gets its own field.
+    :func:`depth_augmentation_batch` applies the draws of a batch at once.
     """
-    check_keys("augment.depth", params, DEPTH_AUGMENT_KEYS)
-    steps = checked_steps(
-        "augment.depth",
-        params,
-        DEPTH_AUGMENT_KEYS,
-        lambda step, key: (1.0 if key == "share" else 1e3, [0.0, 0.0]),
-    )
+    steps = checked_once("augment.depth", params, _checked)
     drawn: dict[str, Any] = {}
     for name, step in steps.items():
         if coin(step["p"]):
             drawn[name] = [uniform(*step[k]) for k in DEPTH_AUGMENT_KEYS[name][1:]]
     if not drawn:
-        return lambda d: d
-    gen = field_generator()
+        return DepthDraw()
+    (share,) = drawn.get("dropout", [None])
+    noise = tuple(drawn["noise"]) if "noise" in drawn else None
+    return DepthDraw(dropout=share, noise=noise, gen=field_generator())
 
-    def apply(d):  # (k, 1, h, w) metres
-        import torch
 
-        valid = d > 0
-        if "dropout" in drawn:
-            (share,) = drawn["dropout"]
-            keep = torch.rand(d.shape, generator=gen) >= share
-            valid = valid & keep
-        if "noise" in drawn:
-            std, per_metre = drawn["noise"]
-            sigma = std + per_metre * d
-            noisy = d + sigma * torch.randn(d.shape, generator=gen, dtype=d.dtype)
-            d = noisy.clamp(min=_MIN_RANGE)
-        return torch.where(valid, d, torch.zeros_like(d))
+def depth_augmentation_batch(draws: Sequence[DepthDraw], d: Any) -> Any:
+    """The :func:`depth_augmentation` draws of a batch, one a sample, applied to
+    ``d (B, T, k, 1, h, w)`` metres at once, bitwise as ``draws[b](d[b, t])`` for
+    ``t = 0 .. T-1``: each draw's fields come from its generator in the same order and shapes,
+    shares and stds become ``(n, 1, ...)`` tensors of the same float32 values."""
+    import torch
 
-    return apply
+    rows = [b for b, dr in enumerate(draws) if dr.gen is not None]
+    if not rows:
+        return d
+    sub = [draws[b] for b in rows]
+
+    def apply(x):  # (n, T, k, 1, h, w)
+        shape = tuple(x.shape[2:])
+        u_rows, n_rows = [], []
+        for dr in sub:
+            u_t, n_t = [], []
+            for _ in range(x.shape[1]):
+                u, n = dr.fields(shape, x.dtype)
+                u_t.append(torch.zeros(shape) if u is None else u)  # 0 >= share 0: kept
+                n_t.append(torch.zeros(shape, dtype=x.dtype) if n is None else n)
+            u_rows.append(torch.stack(u_t))
+            n_rows.append(torch.stack(n_t))
+        valid = (x > 0) & (torch.stack(u_rows) >= per_sample([dr.dropout or 0.0 for dr in sub], x))
+        noisy = [b for b, dr in enumerate(sub) if dr.noise is not None]
+        if noisy:
+            std = per_sample([dr.noise[0] if dr.noise else 0.0 for dr in sub], x)
+            per_metre = per_sample([dr.noise[1] if dr.noise else 0.0 for dr in sub], x)
+            sigma = std + per_metre * x
+            moved = (x + sigma * torch.stack(n_rows)).clamp(min=_MIN_RANGE)
+            has = torch.zeros(len(sub), dtype=torch.bool)
+            has[noisy] = True
+            x = torch.where(has.view(-1, *(1,) * (x.ndim - 1)), moved, x)
+        return torch.where(valid, x, torch.zeros_like(x))
+
+    return on_samples(d, rows, apply)
 
 
 DEPTH = register_modality(
@@ -145,6 +222,7 @@ DEPTH = register_modality(
         flat_stats=True,
         normalizer=_normalizer,
         augmentation=depth_augmentation,
+        augmentation_batch=depth_augmentation_batch,
         encoder_family="cnn2d",
         group="flow_depth",
     )

@@ -124,18 +124,19 @@ def imu_bias(params: Mapping[str, float]) -> Callable[[Any], Any]:
 
     The draw (torch RNG) happens on the first application, so a sample that does not serve the
     IMU draws nothing: the random stream of rgb, flow and depth runs is the one it was before
-    the IMU existed. Later applications (the other pairs of a temporal window) reuse it.
+    the IMU existed. Later applications (the other pairs of a temporal window) reuse it. No
+    batched form (``Modality.augmentation_batch``): the dataset applies it to each sample while
+    it draws the batch, so the first-use draw follows the sample's other draws, as it does when
+    the sample is augmented alone (``FrameDataset.sample``).
     """
-    import torch
-
-    half = torch.tensor(
-        [float(params.get("accel_bias", 0.0))] * 3 + [float(params.get("gyro_bias", 0.0))] * 3
-    )
+    half = [float(params.get("accel_bias", 0.0))] * 3 + [float(params.get("gyro_bias", 0.0))] * 3
     drawn: list[Any] = []
 
     def apply(x):
+        import torch
+
         if not drawn:
-            drawn.append((torch.rand(6) * 2.0 - 1.0) * half)
+            drawn.append((torch.rand(6) * 2.0 - 1.0) * torch.tensor(half))
         return x + drawn[0].to(x.dtype)
 
     return apply
