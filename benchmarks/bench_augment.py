@@ -3,9 +3,13 @@
 Three questions, on the tiny synthetic world (the CPU preset's 27x144 crop, 10 frames a
 sequence; generated under ``--cache-dir`` on first use), one torch and one OpenCV thread:
 
-1. ``ms/sample``: one training sample (rgb, flow, depth: read, augment, normalise) under each
-   ``augment=`` arm (none, dissertation, strong), repetitions interleaved arm by arm, medians
-   and ranges over repetitions.
+1. ``ms/sample``: the training loader (``train_dataloader()``, batches of ``data.batch_size``
+   from conf/data/synthetic.yaml, ``num_workers`` 0: read, collate, augment, normalise, as a
+   training step gets them) under each ``augment=`` arm (none, dissertation, strong), per
+   sample; ``ms_per_sample`` draws per sample and applies each batch's draws at once, as
+   training does, ``ms_per_sample_alone`` applies each sample's draws to it alone
+   (``FrameDataset.sample``) in the same loader. Repetitions interleaved arm by arm and path
+   by path, medians and ranges over repetitions.
 2. ``dis_ms``: DIS (medium) on one frame pair at the crop size, and at the KITTI crop size
    (the crop upsampled to 1216x352): the cost of computing flow from the augmented pair for
    every training sample in the loader's process, against the cached flow strong perturbs.
@@ -18,7 +22,7 @@ the host block of ``egofusion-bench`` (1-minute load average at the start and th
 arm's flow step as run and a provenance block; docs/CONFIGURATION.md's augmentation block is
 generated from the newest such file (``python -m egofusion.report.docs_tables --write``).
 
-    OMP_NUM_THREADS=1 python benchmarks/bench_augment.py    # about 2 minutes on one core
+    OMP_NUM_THREADS=1 python benchmarks/bench_augment.py    # under a minute on one core
     python benchmarks/bench_augment.py --reps 9 --out augment.json
 """
 
@@ -36,40 +40,84 @@ import cv2
 import numpy as np
 import torch
 import yaml
+from torch.utils.data import Dataset
 
 from egofusion.bench.report import write_json
 from egofusion.bench.suite import host_info
 from egofusion.data.datamodule import EgoMotionDataModule
 from egofusion.data.flow import compute_flow
+from egofusion.data.loaders import seeded_loader
 from egofusion.evaluation.degrade import DEFAULT_STRENGTHS, parse_degradations
 from egofusion.hardware import cpu_slug
 from egofusion.provenance import provenance
 
 REPO = Path(__file__).resolve().parents[1]
 CONF = REPO / "conf" / "augment"
+DATA_CONF = REPO / "conf" / "data" / "synthetic.yaml"
 BENCH = REPO / "docs" / "results" / "bench"
 ARMS = ("none", "dissertation", "strong")
+PATHS = ("batch", "alone")  # a batch's draws applied at once (training), or each sample's alone
 KITTI_CROP = (1216, 352)  # (width, height): the default preset's crop at KITTI's full size
 
 
-def datamodule(cache_dir: str, arm: str) -> EgoMotionDataModule:
+def datamodule(cache_dir: str, arm: str, batch_size: int) -> EgoMotionDataModule:
     augment = yaml.safe_load((CONF / f"{arm}.yaml").read_text())
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # the tiny world lacks most sequences: expected
         dm = EgoMotionDataModule(
-            preset="tiny", cache_dir=cache_dir, num_workers=0, progress=False, augment=augment
+            preset="tiny",
+            cache_dir=cache_dir,
+            batch_size=batch_size,
+            num_workers=0,
+            progress=False,
+            augment=augment,
         )
         dm.prepare_data()
         dm.setup("fit")
     return dm
 
 
-def time_samples(ds, n: int) -> float:
-    """Milliseconds per sample over ``n`` samples (cycling over the dataset)."""
+class Alone(Dataset):
+    """The training dataset with each sample's draws applied to it alone and normalised alone
+    (``FrameDataset.sample``); the loader collates the samples."""
+
+    def __init__(self, ds) -> None:
+        self.ds = ds
+
+    def __len__(self) -> int:
+        return len(self.ds)
+
+    def __getitem__(self, i: int):
+        return self.ds.sample(i, self.ds.make_photometric())
+
+
+def loaders(dm: EgoMotionDataModule) -> dict[str, Any]:
+    """Each path's training loader: the data module's, and the same loader over :class:`Alone`."""
+    ds = dm.train_dataset
+    alone = seeded_loader(
+        Alone(ds),
+        batch_size=dm.batch_size,
+        shuffle=True,
+        drop_last=len(ds) > dm.batch_size,
+        num_workers=0,
+        pin_memory=False,
+        persistent_workers=False,
+        seed=dm.seed,
+    )
+    return {"batch": dm.train_dataloader(), "alone": alone}
+
+
+def time_batches(loader, batches: int) -> float:
+    """Milliseconds per sample over ``batches`` batches of ``loader`` (epoch after epoch)."""
+    done = samples = 0
     t0 = time.perf_counter()
-    for i in range(n):
-        ds[i % len(ds)]
-    return (time.perf_counter() - t0) * 1e3 / n
+    while done < batches:
+        for batch in loader:
+            done += 1
+            samples += len(batch["target"])
+            if done == batches:
+                break
+    return (time.perf_counter() - t0) * 1e3 / samples
 
 
 def time_dis(img1: np.ndarray, img2: np.ndarray, reps: int) -> dict[str, float]:
@@ -106,10 +154,19 @@ def flow_change(dm: EgoMotionDataModule, pairs: int) -> dict[str, dict[str, Any]
     return out
 
 
+def summary(per_arm: dict[str, list[float]]) -> dict[str, dict[str, Any]]:
+    return {
+        arm: {"median": statistics.median(v), "min": min(v), "max": max(v), "reps": v}
+        for arm, v in per_arm.items()
+    }
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--cache-dir", default=".egofusion_cache")
-    ap.add_argument("--samples", type=int, default=200, help="samples per repetition")
+    ap.add_argument(
+        "--samples", type=int, default=200, help="samples per repetition (whole batches)"
+    )
     ap.add_argument("--reps", type=int, default=7)
     ap.add_argument("--pairs", type=int, default=8, help="frame pairs of the flow change")
     ap.add_argument(
@@ -121,15 +178,20 @@ def main() -> None:
     cv2.setNumThreads(1)
     host = host_info()  # after the thread counts are set: the block records them
 
-    dms = {arm: datamodule(args.cache_dir, arm) for arm in ARMS}
+    batch_size = int(yaml.safe_load(DATA_CONF.read_text())["batch_size"])
+    batches = -(-args.samples // batch_size)
+    dms = {arm: datamodule(args.cache_dir, arm, batch_size) for arm in ARMS}
+    runs = {arm: loaders(dms[arm]) for arm in ARMS}
     for arm in ARMS:  # warm-up
-        time_samples(dms[arm].train_dataset, 20)
-    per_arm: dict[str, list[float]] = {arm: [] for arm in ARMS}
+        for path in PATHS:
+            time_batches(runs[arm][path], 2)
+    per_arm: dict[str, dict[str, list[float]]] = {p: {arm: [] for arm in ARMS} for p in PATHS}
     for r in range(args.reps):
         order = ARMS if r % 2 == 0 else ARMS[::-1]
         for arm in order:
-            torch.manual_seed(r)
-            per_arm[arm].append(time_samples(dms[arm].train_dataset, args.samples))
+            for path in PATHS if r % 2 == 0 else PATHS[::-1]:
+                torch.manual_seed(r)
+                per_arm[path][arm].append(time_batches(runs[arm][path], batches))
 
     entry = dms["none"].entries[dms["none"].train_sequences[0]]
     rgb = np.asarray(entry.array("rgb"))
@@ -149,22 +211,26 @@ def main() -> None:
         "crop_hw": [int(a.shape[0]), int(a.shape[1])],
         "modalities": ["rgb", "flow", "depth"],
         "threads": 1,
-        "samples_per_rep": args.samples,
+        "batch_size": batch_size,
+        "num_workers": 0,
+        "samples_per_rep": batches * batch_size,
         "reps": args.reps,
-        "ms_per_sample": {
-            arm: {"median": statistics.median(v), "min": min(v), "max": max(v), "reps": v}
-            for arm, v in per_arm.items()
-        },
+        "ms_per_sample": summary(per_arm["batch"]),
+        "ms_per_sample_alone": summary(per_arm["alone"]),
         "dis_ms_per_pair": dis,
         "flow_change_rms_px": change,
         "flow_augment": {arm: (dms[arm].augment or {}).get("flow") for arm in ARMS},
         "host": host,
         "provenance": provenance(started=started),
     }
-    print(f"CPU: {host['cpu_model']}, 1 thread, {args.reps} reps x {args.samples} samples")
-    print(f"{'arm':<14}{'ms/sample median':>18}{'min':>8}{'max':>8}")
-    for arm, v in result["ms_per_sample"].items():
-        print(f"{arm:<14}{v['median']:>18.3f}{v['min']:>8.3f}{v['max']:>8.3f}")
+    print(
+        f"CPU: {host['cpu_model']}, 1 thread, {args.reps} reps x {batches} batches of "
+        f"{batch_size} through the training loader"
+    )
+    print(f"{'arm':<14}{'path':<7}{'ms/sample median':>18}{'min':>8}{'max':>8}")
+    for path, key in (("batch", "ms_per_sample"), ("alone", "ms_per_sample_alone")):
+        for arm, v in result[key].items():
+            print(f"{arm:<14}{path:<7}{v['median']:>18.3f}{v['min']:>8.3f}{v['max']:>8.3f}")
     for size, ms in dis.items():
         print(f"DIS medium, one pair at {size}: {ms['median']:.2f} ms")
     for key, c in change.items():
