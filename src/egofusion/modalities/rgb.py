@@ -321,7 +321,15 @@ def photometric_batch(draws: Sequence[Any], x: Any) -> Any:
 
     def gamma_gain(xs):
         gg = [full[b].gamma_gain for b in steps["gamma_gain"]]
-        xs = xs.pow(per_sample([g[0] for g in gg], xs))
+        # pow with each draw's float gamma on each (k, 3, h, w), as the draw applies it: pow
+        # is not correctly rounded, and a tensor exponent (or another split across threads)
+        # takes other vector paths, which differ in the last bit
+        xs = torch.stack(
+            [
+                torch.stack([row.pow(g[0]) for row in sample])
+                for g, sample in zip(gg, xs, strict=True)
+            ]
+        )
         xs = (xs * per_sample([g[1] for g in gg], xs)).clamp_(0.0, 1.0)
         gains = torch.tensor([g[2] for g in gg], dtype=xs.dtype)  # (n, 3)
         return (xs * gains.view(len(gg), *(1,) * (xs.ndim - 4), 3, 1, 1)).clamp_(0.0, 1.0)
