@@ -5,8 +5,9 @@
 defaults:
   - _self_
   - data: synthetic
-  # Training augmentation (conf/augment/): dissertation (ColorJitter 0.2) | none | strong.
-  - augment: dissertation
+  # Training augmentation (conf/augment/): strong (the default: docs/results/augmentation/) |
+  # dissertation (its ColorJitter 0.2, as in experiment=paper) | none.
+  - augment: strong
   - encoder: resnet18
   - fusion: intermediate
   # Temporal context over windows of data.window pairs: none (per pair) | gru | transformer.

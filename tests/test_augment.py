@@ -315,13 +315,14 @@ def test_old_checkpoint_resumes_under_dissertation(compose):
 
     from egofusion.training.checkpoint import RESUME_KEYS, incompatibilities
 
-    current = OmegaConf.to_container(compose([]), resolve=True)
+    current = OmegaConf.to_container(compose(["augment=dissertation"]), resolve=True)
     current.pop("hydra", None)
     old = {k: v for k, v in current.items() if k != "augment"}
     old["data"] = {k: v for k, v in current["data"].items() if k != "augment"}
     old["data"]["color_jitter"] = dict(DISSERTATION_JITTER)  # what checkpoints held until now
     assert incompatibilities(old, current, RESUME_KEYS) == []
-    strong = OmegaConf.to_container(compose(["augment=strong"]), resolve=True)
+    strong = OmegaConf.to_container(compose([]), resolve=True)  # the default is strong
+    assert strong["augment"]["name"] == "strong"
     reasons = incompatibilities(old, strong, RESUME_KEYS)
     assert reasons and all(r.startswith("data.augment.") for r in reasons), reasons
     # A custom data.color_jitter on the old side is a difference too.

@@ -128,8 +128,9 @@ def test_bench_tables_name_cpu_commit_and_date():
         data = json.loads(path.read_text())
         prov = data.get("provenance")
         # Files with a table of their own: the training-step options (PERFORMANCE.md), the
-        # augmentation figures (CONFIGURATION.md, test_docs_tables_figures.py).
-        if prov is None or data.get("benchmark") in ("bench_train_step", "bench_augment"):
+        # augmentation and temporal figures (CONFIGURATION.md, test_docs_tables_figures.py).
+        own = ("bench_train_step", "bench_augment", "bench_temporal", "bench_imu")
+        if prov is None or data.get("benchmark") in own:
             continue
         row = next(
             line for line in text.splitlines() if f"({path.name})" in line or path.name in line

@@ -1,4 +1,5 @@
-# The dissertation's training augmentation (§3.2), the default until a study says otherwise:
+# The dissertation's training augmentation (§3.2; experiment=paper's). The default was this until
+# the augmentation study (docs/results/augmentation/) made it strong:
 # one torchvision ColorJitter draw per sample (brightness, contrast, saturation 0.2: factors
 # uniform in [0.8, 1.2], in a random order) on the training RGB, shared by frames t and t+1 and
 # by every sample of a window. Flow and depth are not augmented. Validation and test never are.

@@ -40,8 +40,7 @@ depth:
   noise: {p: 0.5, std: [0.0, 0.2], per_metre: [0.0, 0.01]}
 flow:
   # The flow is cached (DIS on the clean full frames): noise instead of recomputing it from the
-  # augmented pair, which costs ~118 ms a pair at the KITTI crop (benchmarks/bench_augment.py;
-  # docs/CONFIGURATION.md#augmentation). The std range covers the RMS change that the
-  # degradations cause in DIS flow on the tiny world's crops (bench_augment.py): up to 0.37 px
-  # for noise 0.1, 0.68 px for blur sigma 3 (2x), 0.18 px for brightness_contrast 0.6.
+  # augmented pair, which costs about 100 ms a pair at the KITTI crop. The std range covers the
+  # RMS change that the degradations cause in DIS flow at 1x and 2x; both figures are measured
+  # by benchmarks/bench_augment.py (docs/CONFIGURATION.md#augmentation).
   noise: {p: 0.5, std: [0.0, 0.7]}

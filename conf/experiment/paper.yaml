@@ -11,6 +11,7 @@ defaults:
   - override /optimizer: adamw
   - override /scheduler: plateau
   - override /trainer: gpu
+  - override /augment: dissertation  # its ColorJitter 0.2 (§3.2)
 
 data:
   preset: full            # full-scale images, so crops are the full 219x1152 Eigen crop

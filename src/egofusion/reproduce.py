@@ -9,11 +9,20 @@ A study is a list of run configurations (overrides) and the report that groups t
 of all studies form one **pool**: a configuration shared by several studies (the defaults with
 seeds 1-3 are AdamW's arm of the optimizer study, batch size 12's, intermediate fusion's and
 float32's) is trained once and reported identically everywhere. Each run is ``python train.py
-<overrides> hydra.run.dir=<pool>/<name>``; a run whose folder already holds its metrics and
-summary is kept, so a killed reproduction resumes where it stopped. ``--lanes N`` runs N jobs at
-once with ``threads=1`` each (on a 2-core CPU two one-thread jobs beat one two-thread job).
-Then each study's report is ``egofusion-report`` over copies of its runs (without checkpoints),
-written into
+<overrides> hydra.run.dir=<pool>/<name>``, followed at once by the evaluation passes that read
+its ``best.ckpt`` (the robustness studies). ``--lanes N`` runs N such jobs at once with
+``threads=1`` each (on a 2-core CPU two one-thread jobs beat one two-thread job).
+
+A finished job is **recorded**: its run folder and passes, without checkpoints (configs,
+metrics, summaries, provenance, TensorBoard events, logs), are copied atomically into
+``--records`` (default ``docs/results/runs/``, tracked by git). A recorded run is never run
+again, so a study spans sessions and machines: commit the records as they land, and the next
+``egofusion-reproduce`` (from the same commit: each record's provenance names it) runs only
+what is missing. The reports read the records, so every published figure names the run
+folder, command, commit and machine behind it. A recorded run whose passes are missing is
+trained again where its checkpoint is gone (checkpoints stay in the ignored pool).
+
+Then each study's report is ``egofusion-report`` over copies of its records, written into
 ``docs/results/<study>/``. A study that needs hardware this CPU lacks (the precision study
 needs native bf16: on an AVX2-only CPU bf16 is emulated about 400x slower) is refused unless
 ``--force``, and its published folder stays as it is.
@@ -42,7 +51,7 @@ DEFAULTS: dict[str, str] = {
     "data.batch_size": "12",
     "fusion": "intermediate",
     "trainer.precision": "32-true",
-    "augment": "dissertation",
+    "augment": "strong",
     "temporal": "none",
     "data.modalities": "[rgb,flow,depth]",
     "data.world": "default",
@@ -88,14 +97,16 @@ STUDIES: dict[str, Study] = {
         note="the default model (its runs shared) under the four degradations of Table 4.3",
     ),
     "augmentation": Study(
-        # the fourth arm trains on the randomized world and tests on the default world's 09/10
+        # the fourth arm trains on the randomized world (with the default augmentation) and tests
+        # on the default world's 09/10
         (*_arms("augment", ("none", "dissertation", "strong")), {"data.world": "randomized"}),
         evaluate=(TABLE_4_3, "degrade_scales=[1,2]"),
         note="training augmentation and the randomized world, each arm under Table 4.3's "
         "degradations at 1x and 2x",
     ),
     "deepvo_augmentation": Study(
-        ({"fusion": "deepvo"}, {"fusion": "deepvo", "augment": "strong"}),
+        # DeepVO's strong arm is the default augmentation: fusion_vs_deepvo's DeepVO runs
+        ({"fusion": "deepvo", "augment": "dissertation"}, {"fusion": "deepvo"}),
         group_by="augment",
         note="DeepVO with the dissertation's and strong augmentation (its transfer to 09/10)",
     ),
@@ -148,6 +159,68 @@ def _complete(run_dir: Path, eval_pass: bool = False) -> bool:
     return (run_dir / "metrics.json").is_file() and (run_dir / done).is_file()
 
 
+#: What a record leaves out: the checkpoints (tens of MB a run; they stay in the pool) and
+#: the figures (plots/, and the images in the TensorBoard events: :func:`_scalar_events`),
+#: which the run folder in the pool keeps; the reports read neither.
+RECORD_IGNORE = ("checkpoints", "*.ckpt", "plots", "*.png")
+
+
+def _scalar_events(src: Path, dest: Path) -> None:
+    """Copy the TensorBoard events file ``src`` to ``dest`` with its image summaries left out
+    (each event kept byte for byte but those): the curves and test scalars stay, at a tenth
+    of the size."""
+    from tensorboard.backend.event_processing.event_file_loader import RawEventFileLoader
+    from tensorboard.compat.proto import event_pb2
+    from tensorboard.summary.writer.record_writer import RecordWriter
+
+    with open(dest, "wb") as f:
+        writer = RecordWriter(f)
+        for raw in RawEventFileLoader(str(src)).Load():
+            event = event_pb2.Event.FromString(raw)
+            if event.HasField("summary") and any(v.HasField("image") for v in event.summary.value):
+                keep = [v for v in event.summary.value if not v.HasField("image")]
+                if not keep:
+                    continue
+                del event.summary.value[:]
+                event.summary.value.extend(keep)
+                raw = event.SerializeToString()
+            writer.write(raw)
+
+
+def _copy_record_file(src: str, dest: str) -> None:
+    if Path(src).name.startswith("events.out.tfevents."):
+        try:
+            return _scalar_events(Path(src), Path(dest))
+        except Exception:  # a truncated file of a killed run: copied as it is
+            pass
+    import shutil
+
+    shutil.copy2(src, dest)
+
+
+def record(src: Path, records: Path, name: str) -> Path:
+    """Copy the finished run folder ``src`` without checkpoints and figures to
+    ``records/name``, atomically: into a temporary sibling, then renamed over the old record
+    (a killed copy leaves only the temporary folder, which the next record replaces)."""
+    import shutil
+
+    dest = records / name
+    tmp = records / f".{name}.tmp-{os.getpid()}"
+    shutil.rmtree(tmp, ignore_errors=True)
+    records.mkdir(parents=True, exist_ok=True)
+    shutil.copytree(
+        src, tmp, ignore=shutil.ignore_patterns(*RECORD_IGNORE), copy_function=_copy_record_file
+    )
+    if dest.exists():
+        old = records / f".{name}.old-{os.getpid()}"
+        os.replace(dest, old)
+        os.replace(tmp, dest)
+        shutil.rmtree(old, ignore_errors=True)
+    else:
+        os.replace(tmp, dest)
+    return dest
+
+
 def _quoted(path: Path) -> str:
     """A path as a Hydra override value: quoted, since run names hold ``=`` and ``,``."""
     text = str(path).replace("\\", "\\\\").replace("'", "\\'")
@@ -172,6 +245,44 @@ def _eval_command(run: Path, overrides: Sequence[str], out: Path, lanes: int, ex
     return cmd
 
 
+@dataclass
+class _Job:
+    """One training run and the evaluation passes that read its checkpoint: what is left to
+    run of them (``train`` None: the run is recorded or complete in the pool with its
+    checkpoint), and the passes still to run and record."""
+
+    name: str
+    train: list[str] | None
+    evals: dict[str, list[str]]
+
+
+def _jobs(
+    jobs: Mapping[str, list[str]],
+    evals: Mapping[str, tuple],
+    pool: Path,
+    records: Path,
+    lanes: int,
+    extra,
+) -> list[_Job]:
+    todo = []
+    for name, overrides in jobs.items():
+        passes = {
+            n: _eval_command(_folder(pool, run), o, _folder(pool, n), lanes, extra)
+            for n, (run, o) in evals.items()
+            if run == name and not _complete(_folder(records, n), eval_pass=True)
+        }
+        in_pool = _complete(_folder(pool, name))
+        ckpt = (_folder(pool, name) / "checkpoints" / "best.ckpt").is_file()
+        recorded = _complete(_folder(records, name))
+        if recorded and not passes:
+            continue
+        # a pass reads the checkpoint, which only the pool keeps: train again where it is gone
+        needs_training = not (in_pool and ckpt) if passes else not (in_pool or recorded)
+        cmd = _train_command(overrides, _folder(pool, name), lanes, extra)
+        todo.append(_Job(name, cmd if needs_training else None, passes))
+    return todo
+
+
 def _run_all(
     jobs: Mapping[str, list[str]],
     pool: Path,
@@ -180,52 +291,64 @@ def _run_all(
     dry: bool,
     log,
     evals: Mapping[str, tuple] | None = None,
+    records: Path | None = None,
 ):
-    """The training runs not yet complete, then the evaluation passes, ``lanes`` at a time."""
-    failed = _in_lanes(
-        {n: _train_command(o, _folder(pool, n), lanes, extra) for n, o in jobs.items()
-         if not _complete(_folder(pool, n))},
-        len(jobs), pool, lanes, dry, log, "runs",
-    )  # fmt: skip
-    if failed or not evals:
-        return failed
-    cmds = {
-        n: _eval_command(_folder(pool, run), o, _folder(pool, n), lanes, extra)
-        for n, (run, o) in evals.items()
-        if not _complete(_folder(pool, n), eval_pass=True)
-    }
-    return _in_lanes(cmds, len(evals), pool, lanes, dry, log, "evaluation passes")
-
-
-def _in_lanes(todo: Mapping[str, list[str]], total: int, pool, lanes, dry, log, what: str):
-    log(f"{total} {what} in the pool, {total - len(todo)} complete, {len(todo)} to run")
+    """Each training run not yet recorded, then its evaluation passes, then its record,
+    ``lanes`` jobs at a time."""
+    evals = evals or {}
+    records = records if records is not None else pool
+    todo = _jobs(jobs, evals, pool, records, lanes, extra)
+    n_train = sum(j.train is not None for j in todo)
+    n_eval = sum(len(j.evals) for j in todo)
+    log(
+        f"{len(jobs)} runs in the pool, {len(jobs) - n_train} complete, {n_train} to run; "
+        f"{len(evals)} evaluation passes, {len(evals) - n_eval} complete, {n_eval} to run"
+    )
     env = dict(os.environ)
     if lanes > 1:
         env["OMP_NUM_THREADS"] = "1"
 
-    def one(name: str) -> tuple[str, int, float]:
-        cmd = todo[name]
+    def step(name: str, cmd: list[str]) -> bool:
         log(f"run {name}: python {shlex.join(cmd[1:])}")
         if dry:
-            return name, 0, 0.0
+            return True
         t0 = time.time()
         out = _folder(pool, name)
         out.mkdir(parents=True, exist_ok=True)
         with open(out / "reproduce.log", "ab") as f:
             rc = subprocess.run(cmd, stdout=f, stderr=subprocess.STDOUT, env=env).returncode
-        return name, rc, time.time() - t0
+        if rc:
+            log(f"failed {name} (exit {rc}): see {out / 'reproduce.log'}")
+            return False
+        log(f"done {name} in {time.time() - t0:.0f} s")
+        return True
 
-    failed = []
-    with ThreadPoolExecutor(max(1, lanes)) as ex:
-        for name, rc, wall in ex.map(one, list(todo)):
-            if rc:
+    def one(job: _Job) -> list[str]:
+        if job.train is not None:
+            if not step(job.name, job.train):
+                return [job.name, *job.evals]
+            if not dry and records != pool:
+                record(_folder(pool, job.name), records, job.name)
+        elif not dry and records != pool and not _complete(_folder(records, job.name)):
+            record(_folder(pool, job.name), records, job.name)
+        failed = []
+        for name, cmd in job.evals.items():
+            if not step(name, cmd):
                 failed.append(name)
-            elif not dry:
-                log(f"done {name} in {wall:.0f} s")
+            elif not dry and records != pool:
+                record(_folder(pool, name), records, name)
+        if not dry and (job.train is not None or job.evals) and records != pool:
+            log(f"recorded {job.name} in {records}")
+        return failed
+
+    failed: list[str] = []
+    with ThreadPoolExecutor(max(1, lanes)) as ex:
+        for names in ex.map(one, todo):
+            failed += names
     return failed
 
 
-def _report(study: str, pool: Path, out_root: Path, work: Path, dry: bool, log, seeds) -> None:
+def _report(study: str, source: Path, out_root: Path, work: Path, dry: bool, log, seeds) -> None:
     s = STUDIES[study]
     names = list(evaluations([study], seeds) if s.evaluate else plan([study], seeds))
     runs = work / study
@@ -237,15 +360,15 @@ def _report(study: str, pool: Path, out_root: Path, work: Path, dry: bool, log, 
         return
     import shutil
 
-    # Copies without checkpoints (the report reads configs, metrics, events and summaries),
-    # fresh each time so that a rerun of a pool run is what the report sees.
+    # Copies of the records, named by run (an evaluation pass without its study prefix), fresh
+    # each time so that a rerun of a run is what the report sees.
     shutil.rmtree(runs, ignore_errors=True)
     runs.mkdir(parents=True)
     for name in names:
         shutil.copytree(
-            _folder(pool, name),
+            _folder(source, name),
             runs / name.removeprefix(f"{study}__"),
-            ignore=shutil.ignore_patterns("checkpoints", "*.ckpt"),
+            ignore=shutil.ignore_patterns(*RECORD_IGNORE),
         )
     from egofusion.report.cli import main as report_main
 
@@ -266,7 +389,25 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     p.add_argument("--list", action="store_true", help="each folder, its runs and report")
     p.add_argument("--lanes", type=int, default=2, help="runs at once (threads=1 each if > 1)")
-    p.add_argument("--pool", type=Path, default=Path("outputs/reproduce/runs"))
+    p.add_argument(
+        "--pool",
+        type=Path,
+        default=Path("outputs/reproduce/runs"),
+        help="where runs train, checkpoints included (default outputs/reproduce/runs)",
+    )
+    p.add_argument(
+        "--records",
+        type=Path,
+        default=Path("docs/results/runs"),
+        help="where finished runs are recorded without checkpoints, the reports' source; "
+        "commit them (default docs/results/runs; the pool itself with --records-in-pool)",
+    )
+    p.add_argument(
+        "--records-in-pool", action="store_true", help="no separate records: the pool is read"
+    )
+    p.add_argument(
+        "--no-report", action="store_true", help="runs and records only (a study in progress)"
+    )
     p.add_argument("--out", type=Path, default=Path("docs/results"))
     p.add_argument("--dry-run", action="store_true", help="print the commands, run nothing")
     p.add_argument("--force", action="store_true", help="run studies whose hardware is missing")
@@ -305,13 +446,17 @@ def main(argv: Sequence[str] | None = None) -> int:
             names.remove(study)
     seeds = [int(s) for s in args.seeds.split(",")] if args.seeds else None
     evals = evaluations(names, seeds)
-    failed = _run_all(plan(names, seeds), args.pool, args.lanes, extra, args.dry_run, log, evals)
+    records = args.pool if args.records_in_pool else args.records
+    runs = plan(names, seeds)
+    failed = _run_all(runs, args.pool, args.lanes, extra, args.dry_run, log, evals, records)
     if failed:
         log(f"{len(failed)} runs failed ({', '.join(failed)}): see reproduce.log in their folders")
         return 1
+    if args.no_report:
+        return 0
     work = args.pool.parent / "reports"
     for study in names:
-        _report(study, args.pool, args.out, work, args.dry_run, log, seeds)
+        _report(study, records, args.out, work, args.dry_run, log, seeds)
     _refresh_docs(args.out, args.dry_run, log)
     return 0
 

@@ -1,6 +1,6 @@
 # @package _global_
 # Augmentation study: the default model trained under each augment= arm (conf/augment/): none,
-# the dissertation's ColorJitter 0.2 (the default) and strong, then tested clean and under the
+# the dissertation's ColorJitter 0.2 and strong (the default), then tested clean and under the
 # four degradations of Table 4.3 (brightness_contrast, noise, blur, depth_noise; optical flow
 # and depth recomputed from the degraded data) at the dissertation's strengths and at twice
 # them (degrade_scales: brightness/contrast factor 1.3 and 1.6, noise 0.05 and 0.1, blur sigma
