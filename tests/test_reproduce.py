@@ -93,6 +93,18 @@ def test_recorded_runs_are_not_run_again_and_passes_retrain_without_checkpoint(t
     ]  # fmt: skip
 
 
+def test_an_unfinished_run_folder_is_moved_aside_before_its_rerun(tmp_path, capsys):
+    pool = tmp_path / "pool"
+    (pool / "seed=1" / "checkpoints").mkdir(parents=True)
+    (pool / "seed=1" / "checkpoints" / "best.ckpt").write_bytes(b"a killed run's")
+    runs = {"seed=1": ["seed=1"]}
+    failed = reproduce._run_all(runs, pool, 1, ["--this-flag-makes-train-fail"], False, print)
+    assert failed == ["seed=1"]
+    (aside,) = pool.glob("seed=1.killed-*")
+    assert (aside / "checkpoints" / "best.ckpt").read_bytes() == b"a killed run's"
+    assert not (pool / "seed=1" / "checkpoints").exists()
+
+
 @pytest.mark.slow
 def test_reproduce_runs_then_reports_and_resumes(tiny_cache_dir, tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(tmp_path)

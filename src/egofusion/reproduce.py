@@ -314,6 +314,13 @@ def _run_all(
             return True
         t0 = time.time()
         out = _folder(pool, name)
+        if out.exists():
+            # an unfinished (killed) run's folder: its best.ckpt would make the new run's
+            # best-v1.ckpt and stay what the passes read, its stale files would be recorded;
+            # kept aside, for its logs
+            aside = out.with_name(f"{out.name}.killed-{time.strftime('%Y%m%d-%H%M%S')}")
+            os.replace(out, aside)
+            log(f"moved the unfinished {out} aside to {aside.name}")
         out.mkdir(parents=True, exist_ok=True)
         with open(out / "reproduce.log", "ab") as f:
             rc = subprocess.run(cmd, stdout=f, stderr=subprocess.STDOUT, env=env).returncode
