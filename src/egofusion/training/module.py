@@ -9,7 +9,8 @@ integrates into trajectories.
 Checkpoints carry everything needed to rebuild the inputs without a training sequence:
 ``checkpoint["egofusion"]`` holds the resolved config, the input metadata of the data module
 (normalisation statistics, preprocessing, modalities, window, crop size) and the per-epoch
-validation history.
+validation history; a full training state (``last.ckpt``) also the process's random streams
+(:mod:`egofusion.training.random_state`), which a resumed ``fit`` continues.
 """
 
 from __future__ import annotations
@@ -29,6 +30,9 @@ from torchmetrics import MeanMetric
 from egofusion.constants import val_score
 from egofusion.models.fusion import PoseOutput
 from egofusion.models.loss import PoseLoss, late_fusion_loss
+from egofusion.training import random_state
+
+log = logging.getLogger("egofusion")
 
 __all__ = [
     "EgomotionModule",
@@ -126,6 +130,8 @@ class EgomotionModule(pl.LightningModule):
         self._test_predictions: dict[str, dict[int, np.ndarray]] = defaultdict(dict)
         self._scheduler = None
         self._pending_scheduler_state: dict[str, Any] | None = None
+        # The random streams of the checkpoint fit resumes from, set when training starts.
+        self._pending_random_state: dict[str, Any] | None = None
         # Validation accumulators (synchronised across DDP ranks by torchmetrics).
         self.val_loss_mean = MeanMetric()
         self.val_rpe_trans = MeanMetric()
@@ -375,6 +381,8 @@ class EgomotionModule(pl.LightningModule):
             "inputs": self.input_metadata,
             "val_history": list(self.val_history),
         }
+        if "optimizer_states" in checkpoint:  # a full state (last.ckpt), not best.ckpt's weights
+            checkpoint[CHECKPOINT_KEY]["random_state"] = random_state.capture()
         # Kept for checkpoints read by older egofusion versions.
         checkpoint["egofusion_config"] = self.config
         if getattr(self, "_scheduler", None) is not None:
@@ -390,3 +398,29 @@ class EgomotionModule(pl.LightningModule):
             self._scheduler.load_state_dict(state)
         else:
             self._pending_scheduler_state = state
+        self._pending_random_state = None
+        if checkpoint.get("optimizer_states") is not None and self._fitting():
+            self._pending_random_state = block.get("random_state")
+            if self._pending_random_state is None:
+                log.warning(
+                    "resume: the checkpoint holds no random state (written by an older "
+                    "egofusion); augmentation and dropout restart their random streams from "
+                    "seed=%s, so this run will not equal an uninterrupted one",
+                    self.config.get("seed"),
+                )
+
+    def _fitting(self) -> bool:
+        from lightning.pytorch.trainer.states import TrainerFn
+
+        trainer = self._trainer
+        return trainer is not None and trainer.state.fn == TrainerFn.FITTING
+
+    def on_train_start(self) -> None:
+        # The last hook before the first training batch is drawn (Lightning has built the
+        # loader by now; nothing between here and that batch draws): the resumed run's streams
+        # continue where the checkpoint's run left them.
+        if self._pending_random_state is not None:
+            skipped = random_state.restore(self._pending_random_state)
+            self._pending_random_state = None
+            if skipped:
+                log.warning("resume: random streams not restored: %s", "; ".join(skipped))
