@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import subprocess
 
 import pytest
 
@@ -103,6 +104,161 @@ def test_an_unfinished_run_folder_is_moved_aside_before_its_rerun(tmp_path, caps
     (aside,) = pool.glob("seed=1.killed-*")
     assert (aside / "checkpoints" / "best.ckpt").read_bytes() == b"a killed run's"
     assert not (pool / "seed=1" / "checkpoints").exists()
+
+
+# A killed run's folder, written as train.py leaves it after its first epoch: last.ckpt (the
+# training state, with the best-checkpoint tracker of this folder) and best.ckpt (weights).
+_TINY = ["+debug=tiny"]
+
+
+@pytest.fixture(scope="module")
+def tiny_config(tmp_path_factory):
+    """The resolved config of ``train.py seed=1 +debug=tiny``, as a checkpoint stores it."""
+    return reproduce._train_config(["seed=1", *_TINY], tmp_path_factory.mktemp("cfg"))
+
+
+def _killed(run_dir, config):
+    import torch
+
+    folder = run_dir / "checkpoints"
+    folder.mkdir(parents=True)
+    state = {
+        "monitor": "val/score",
+        "dirpath": str(folder),
+        "best_model_path": str(folder / "best.ckpt"),
+        "best_model_score": torch.tensor(0.5),
+    }
+    block = {"config": config}
+    last = {"epoch": 0, "global_step": 2, "egofusion": block, "optimizer_states": [{}]}
+    last["callbacks"] = {"BestCheckpoint{'monitor': 'val/score'}": state}
+    torch.save(last, folder / "last.ckpt")
+    torch.save({"epoch": 0, "global_step": 2, "egofusion": block}, folder / "best.ckpt")
+    return folder
+
+
+def test_a_killed_run_continues_from_its_last_checkpoint_in_place(
+    tmp_path, tiny_config, monkeypatch
+):
+    pool = tmp_path / "pool"
+    _killed(pool / "seed=1", tiny_config)
+    calls = []
+
+    def fake_run(cmd, **kwargs):
+        calls.append(cmd)
+        return subprocess.CompletedProcess(cmd, 0)
+
+    monkeypatch.setattr(reproduce.subprocess, "run", fake_run)
+    lines = []
+    assert reproduce._run_all({"seed=1": ["seed=1"]}, pool, 1, _TINY, False, lines.append) == []
+    ((cmd,),) = [calls]
+    assert cmd[-1] == f"ckpt_path='{pool / 'seed=1' / 'checkpoints' / 'last.ckpt'}'"
+    assert "1 to run (1 continuing a killed run)" in lines[0]
+    assert any(
+        "continuing the killed run seed=1" in line and "1 epoch trained" in line for line in lines
+    )
+    assert not list(pool.glob("*.killed-*"))  # the folder stays, its best.ckpt with it
+    assert (pool / "seed=1" / "checkpoints" / "best.ckpt").is_file()
+
+
+@pytest.mark.parametrize(
+    "spoil, why",
+    [
+        (lambda d, c: (d / "best-v1.ckpt").write_bytes(b"x"), "best-v1.ckpt: not the best"),
+        (lambda d, c: (d / "best.ckpt").unlink(), "the tracked best.ckpt is missing"),
+        (lambda d, c: _rewrite(d / "best.ckpt", global_step=4), "written after last.ckpt"),
+        (lambda d, c: _rewrite(d / "last.ckpt", optimizer_states=[]), "no training state"),
+        (lambda d, c: _rewrite_config(d, c, seed=2), "seed: checkpoint 2 != configured 1"),
+        (
+            lambda d, c: _rewrite_config(d, c, optimizer={**c["optimizer"], "lr": 0.5}),
+            "optimizer.lr",
+        ),
+        (lambda d, c: _retrack(d, dirpath="/elsewhere/checkpoints"), "tracks its best"),
+        (lambda d, c: (d / "last.ckpt").write_bytes(b"truncated"), "cannot read"),
+    ],
+    ids=[
+        "stale-best-v1",
+        "best-missing",
+        "best-after-last",
+        "weights-only-last",
+        "other-seed",
+        "other-lr",
+        "tracker-elsewhere",
+        "truncated-last",
+    ],
+)
+def test_a_killed_run_that_cannot_continue_exactly_is_moved_aside(
+    tmp_path, tiny_config, spoil, why
+):
+    run_dir = tmp_path / "seed=1"
+    spoil(_killed(run_dir, tiny_config), tiny_config)
+    last, reason = reproduce._continuation(run_dir, ["seed=1", *_TINY])
+    assert last is None and why in reason
+    jobs = reproduce._jobs({"seed=1": ["seed=1"]}, {}, tmp_path, tmp_path, 1, _TINY)
+    assert not jobs[0].resume and not any(a.startswith("ckpt_path=") for a in jobs[0].train)
+
+
+def test_an_unfinished_folder_without_last_ckpt_is_moved_aside_and_says_why(tmp_path):
+    pool = tmp_path / "pool"
+    (pool / "seed=1" / "checkpoints").mkdir(parents=True)
+    lines = []
+    reproduce._run_all({"seed=1": ["seed=1"]}, pool, 1, _TINY, True, lines.append)
+    assert any("aside" in line and "(no checkpoints/last.ckpt)" in line for line in lines)
+    assert (pool / "seed=1").is_dir()  # a dry run moves nothing
+
+
+def _rewrite(path, **changes):
+    import torch
+
+    ckpt = torch.load(path, map_location="cpu", weights_only=False)
+    torch.save({**ckpt, **changes}, path)
+
+
+def _rewrite_config(folder, config, **changes):
+    _rewrite(folder / "last.ckpt", egofusion={"config": {**config, **changes}})
+
+
+def _retrack(folder, **changes):
+    import torch
+
+    ckpt = torch.load(folder / "last.ckpt", map_location="cpu", weights_only=False)
+    for state in ckpt["callbacks"].values():
+        state.update(changes)
+    torch.save(ckpt, folder / "last.ckpt")
+
+
+@pytest.mark.slow
+def test_a_killed_tiny_run_continues_to_the_uninterrupted_end(
+    tiny_cache_dir, tmp_path, run_train, monkeypatch
+):
+    """A real run killed after its first epoch's checkpoints (here: a 1-epoch run whose
+    results are removed) continues to 2 epochs in its folder: one best.ckpt, the best over
+    both parts, and the test stage's outputs."""
+    import torch
+
+    monkeypatch.chdir(tmp_path)  # the runs write outputs/latest.txt
+    pool = tmp_path / "pool"
+    extra = [
+        *_TINY,
+        f"data.cache_dir={tiny_cache_dir}",
+        "evaluation.baselines=[mean_motion]",
+        "encoder=test_tiny",
+    ]
+    first = ["seed=1", *extra, "trainer.max_epochs=1", f"hydra.run.dir='{pool / 'seed=1'}'"]
+    run_train(first, tmp_path)
+    for name in ("metrics.json", "summary.json"):
+        (pool / "seed=1" / name).unlink()
+    lines = []
+    assert reproduce._run_all({"seed=1": ["seed=1"]}, pool, 1, extra, False, lines.append) == []
+    assert any("continuing the killed run seed=1" in line for line in lines), lines
+    run = pool / "seed=1"
+    assert reproduce._complete(run) and not list(pool.glob("*.killed-*"))
+    assert sorted(p.name for p in (run / "checkpoints").iterdir()) == ["best.ckpt", "last.ckpt"]
+    last = torch.load(run / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=False)
+    history = last["egofusion"]["val_history"]
+    assert [h["epoch"] for h in history] == [0, 1]
+    best = torch.load(run / "checkpoints" / "best.ckpt", map_location="cpu", weights_only=False)
+    assert best["epoch"] == min(history, key=lambda h: h["score"])["epoch"]
+    assert json.loads((run / "summary.json").read_text())["best_epoch"] == best["epoch"]
 
 
 @pytest.mark.slow

@@ -22,6 +22,12 @@ what is missing. The reports read the records, so every published figure names t
 folder, command, commit and machine behind it. A recorded run whose passes are missing is
 trained again where its checkpoint is gone (checkpoints stay in the ignored pool).
 
+A killed run continues: where its unfinished folder holds a ``checkpoints/last.ckpt`` that this
+run's configuration can continue, with its best checkpoint the one that state tracks
+(``pipeline.resume.in_place_checkpoint``), the run resumes from it in the same folder and ends
+as the uninterrupted run would, ``best.ckpt`` the best over both parts. Any other unfinished
+folder is moved aside (``<name>.killed-<time>``, for its logs) and the run starts afresh.
+
 Then each study's report is ``egofusion-report`` over copies of its records, written into
 ``docs/results/<study>/``. A study that needs hardware this CPU lacks (the precision study
 needs native bf16: on an AVX2-only CPU bf16 is emulated about 400x slower) is refused unless
@@ -249,11 +255,54 @@ def _eval_command(run: Path, overrides: Sequence[str], out: Path, lanes: int, ex
 class _Job:
     """One training run and the evaluation passes that read its checkpoint: what is left to
     run of them (``train`` None: the run is recorded or complete in the pool with its
-    checkpoint), and the passes still to run and record."""
+    checkpoint), and the passes still to run and record. ``resume``: the training continues
+    the killed run in its folder (``train`` holds its ``ckpt_path``); ``why``: why it does, or
+    why an unfinished folder is moved aside instead."""
 
     name: str
     train: list[str] | None
     evals: dict[str, list[str]]
+    resume: bool = False
+    why: str = ""
+
+
+def _train_config(overrides: Sequence[str], run_dir: Path) -> dict:
+    """The resolved config of ``train.py <overrides>`` run in ``run_dir``, as its checkpoints
+    store it (composed here, without Hydra's own node, to compare with a killed run's)."""
+    from hydra import compose, initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+    from hydra.core.hydra_config import HydraConfig
+    from omegaconf import OmegaConf, open_dict
+
+    from egofusion.config_path import CONFIG_DIR
+
+    GlobalHydra.instance().clear()
+    try:
+        with initialize_config_dir(config_dir=CONFIG_DIR, version_base="1.3"):
+            ours = [o for o in overrides if not o.lstrip("+~").startswith("hydra.")]
+            cfg = compose("config", overrides=ours, return_hydra_config=True)
+        with open_dict(cfg):
+            cfg.hydra.runtime.output_dir = str(Path(run_dir).resolve())
+        HydraConfig.instance().set_config(cfg)  # ${hydra:runtime.output_dir} in callbacks
+        with open_dict(cfg):
+            del cfg["hydra"]
+        return OmegaConf.to_container(cfg, resolve=True)
+    finally:
+        GlobalHydra.instance().clear()
+        HydraConfig.instance().cfg = None
+
+
+def _continuation(run_dir: Path, overrides: Sequence[str]) -> tuple[Path | None, str]:
+    """The ``last.ckpt`` an unfinished run folder continues from in place, or None; and why."""
+    from egofusion.pipeline.resume import in_place_checkpoint
+
+    if not (run_dir / "checkpoints" / "last.ckpt").is_file():
+        return None, "no checkpoints/last.ckpt"
+    try:
+        config = _train_config(overrides, run_dir)
+    except Exception as err:  # noqa: BLE001 - the run itself will say what is wrong
+        return None, f"its configuration does not compose ({type(err).__name__}: {err})"
+    return in_place_checkpoint(run_dir, config)
 
 
 def _jobs(
@@ -279,7 +328,13 @@ def _jobs(
         # a pass reads the checkpoint, which only the pool keeps: train again where it is gone
         needs_training = not (in_pool and ckpt) if passes else not (in_pool or recorded)
         cmd = _train_command(overrides, _folder(pool, name), lanes, extra)
-        todo.append(_Job(name, cmd if needs_training else None, passes))
+        job = _Job(name, cmd if needs_training else None, passes)
+        if needs_training and _folder(pool, name).exists():  # an unfinished (killed) run
+            last, job.why = _continuation(_folder(pool, name), [*overrides, *extra])
+            if last is not None:
+                cmd.append(f"ckpt_path={_quoted(last)}")
+                job.resume = True
+        todo.append(job)
     return todo
 
 
@@ -299,28 +354,36 @@ def _run_all(
     records = records if records is not None else pool
     todo = _jobs(jobs, evals, pool, records, lanes, extra)
     n_train = sum(j.train is not None for j in todo)
+    n_resume = sum(j.resume for j in todo)
     n_eval = sum(len(j.evals) for j in todo)
     log(
-        f"{len(jobs)} runs in the pool, {len(jobs) - n_train} complete, {n_train} to run; "
-        f"{len(evals)} evaluation passes, {len(evals) - n_eval} complete, {n_eval} to run"
+        f"{len(jobs)} runs in the pool, {len(jobs) - n_train} complete, {n_train} to run"
+        + (f" ({n_resume} continuing a killed run)" if n_resume else "")
+        + f"; {len(evals)} evaluation passes, {len(evals) - n_eval} complete, {n_eval} to run"
     )
     env = dict(os.environ)
     if lanes > 1:
         env["OMP_NUM_THREADS"] = "1"
 
-    def step(name: str, cmd: list[str]) -> bool:
+    def step(name: str, cmd: list[str], resume: bool = False, why: str = "") -> bool:
         log(f"run {name}: python {shlex.join(cmd[1:])}")
+        out = _folder(pool, name)
+        if resume:
+            log(f"continuing the killed run {name} in {out} from its {why}")
+        elif out.exists():
+            # an unfinished (killed) run's folder that can't be continued: its best.ckpt would
+            # make the new run's best-v1.ckpt and stay what the passes read, its stale files
+            # would be recorded; kept aside, for its logs
+            aside = out.with_name(f"{out.name}.killed-{time.strftime('%Y%m%d-%H%M%S')}")
+            log(
+                f"moving the unfinished {out} aside to {aside.name}, a fresh run"
+                + (f" ({why})" if why else "")
+            )
+            if not dry:
+                os.replace(out, aside)
         if dry:
             return True
         t0 = time.time()
-        out = _folder(pool, name)
-        if out.exists():
-            # an unfinished (killed) run's folder: its best.ckpt would make the new run's
-            # best-v1.ckpt and stay what the passes read, its stale files would be recorded;
-            # kept aside, for its logs
-            aside = out.with_name(f"{out.name}.killed-{time.strftime('%Y%m%d-%H%M%S')}")
-            os.replace(out, aside)
-            log(f"moved the unfinished {out} aside to {aside.name}")
         out.mkdir(parents=True, exist_ok=True)
         with open(out / "reproduce.log", "ab") as f:
             rc = subprocess.run(cmd, stdout=f, stderr=subprocess.STDOUT, env=env).returncode
@@ -332,7 +395,7 @@ def _run_all(
 
     def one(job: _Job) -> list[str]:
         if job.train is not None:
-            if not step(job.name, job.train):
+            if not step(job.name, job.train, job.resume, job.why):
                 return [job.name, *job.evals]
             if not dry and records != pool:
                 record(_folder(pool, job.name), records, job.name)
