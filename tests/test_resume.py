@@ -90,11 +90,6 @@ def test_resume_continues_the_random_streams(runs):
     assert not torch.equal(runs["straight"][2].at_epoch[0][0], resumed[0])
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="the train loader's shuffling generator restarts from data.seed on resume: "
-    "EgoMotionDataModule must carry its state (state_dict/load_state_dict)",
-)
 def test_a_resumed_run_equals_the_uninterrupted_one(runs):
     straight, resumed = runs["straight"][0], runs["resumed"][0]
     a, b = straight.state_dict(), resumed.state_dict()

@@ -247,6 +247,9 @@ class EgoMotionDataModule(L.LightningDataModule):
         self.splits: dict[str, list[tuple[str, int]]] = {}
         self.stats: NormStats | None = None
         self.train_dataset: Dataset | None = None
+        # The training loader's shuffling generator: its state travels in last.ckpt.
+        self._train_loader: DataLoader | None = None
+        self._train_generator_state: Any = None
         self.val_dataset: Dataset | None = None
         self.test_dataset: Dataset | None = None
         self._test_per_seq: dict[str, Dataset] = {}
@@ -462,7 +465,22 @@ class EgoMotionDataModule(L.LightningDataModule):
 
     def train_dataloader(self) -> DataLoader:
         ds = self._require("train_dataset")
-        return self._loader(ds, shuffle=True, drop_last=len(ds) > self.batch_size)
+        loader = self._loader(ds, shuffle=True, drop_last=len(ds) > self.batch_size)
+        if self._train_generator_state is not None:  # a resumed fit: the next epoch's order
+            loader.generator.set_state(self._train_generator_state)
+            self._train_generator_state = None
+        self._train_loader = loader
+        return loader
+
+    def state_dict(self) -> dict[str, Any]:
+        """What a checkpoint carries of the data module (Lightning's hook): the training
+        loader's shuffling generator, so that a resumed fit shuffles its next epoch as the
+        uninterrupted run does (its workers are seeded from the same generator)."""
+        loader = self._train_loader
+        return {} if loader is None else {"train_generator": loader.generator.get_state()}
+
+    def load_state_dict(self, state_dict: dict[str, Any]) -> None:
+        self._train_generator_state = state_dict.get("train_generator")
 
     def val_dataloader(self) -> DataLoader:
         return self._loader(self._require("val_dataset"), shuffle=False)
