@@ -171,6 +171,18 @@ def _complete(run_dir: Path, eval_pass: bool = False) -> bool:
 RECORD_IGNORE = ("checkpoints", "*.ckpt", "plots", "*.png")
 
 
+def _record_ignore(folder: str, names: list[str]) -> set[str]:
+    """:data:`RECORD_IGNORE`, and the degraded passes' trajectories
+    (``robustness/<degradation>/predictions/``: 18 files, 2.5 MB a pass, which no report
+    reads; their metrics stay). The clean test's predictions stay in every record."""
+    import shutil
+
+    skip = set(shutil.ignore_patterns(*RECORD_IGNORE)(folder, names))
+    if Path(folder).parent.name == "robustness" and "predictions" in names:
+        skip.add("predictions")
+    return skip
+
+
 def _scalar_events(src: Path, dest: Path) -> None:
     """Copy the TensorBoard events file ``src`` to ``dest`` with its image summaries left out
     (each event kept byte for byte but those): the curves and test scalars stay, at a tenth
@@ -214,9 +226,7 @@ def record(src: Path, records: Path, name: str) -> Path:
     tmp = records / f".{name}.tmp-{os.getpid()}"
     shutil.rmtree(tmp, ignore_errors=True)
     records.mkdir(parents=True, exist_ok=True)
-    shutil.copytree(
-        src, tmp, ignore=shutil.ignore_patterns(*RECORD_IGNORE), copy_function=_copy_record_file
-    )
+    shutil.copytree(src, tmp, ignore=_record_ignore, copy_function=_copy_record_file)
     if dest.exists():
         old = records / f".{name}.old-{os.getpid()}"
         os.replace(dest, old)
