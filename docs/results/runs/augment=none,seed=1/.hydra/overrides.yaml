@@ -1,0 +1,3 @@
+- augment=none
+- seed=1
+- threads=1

@@ -1,0 +1,3 @@
+- augment=none
+- seed=2
+- threads=1
