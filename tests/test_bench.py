@@ -58,8 +58,10 @@ def test_passes_and_atomic_json(tmp_path):
 def test_gemm_peaks_per_precision():
     g = bench.measure_gemm_peak(n=128, repeats=2)
     assert g["gemm_peak_gflops"] > 0 and g["gemm_peak_gflops_bf16"] > 0
-    # int8: a figure, or a note saying why torch has none here.
-    assert (g.get("gemm_peak_gops_int8", 0) > 0) != ("int8_note" in g)
+    # int8: a figure (with a note where it is emulated), or a note saying why torch has none.
+    has_int8 = g.get("gemm_peak_gops_int8", 0) > 0
+    assert has_int8 or "no int8 matmul" in g["int8_note"]
+    assert not has_int8 or g["emulated"]["int8"] == ("int8_note" in g)
     assert set(g["emulated"]) == {"bf16", "int8"} & (set(g["probe"]) | {"bf16"})
     for precision, emulated in g["emulated"].items():
         # An emulated precision is measured once, at the probe size, and says so.
