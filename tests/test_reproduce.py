@@ -302,3 +302,14 @@ def test_reproduce_runs_then_reports_and_resumes(tiny_cache_dir, tmp_path, monke
     shutil.rmtree(tmp_path / "pool")
     assert reproduce.main([*argv, "--dry-run", "--no-report"]) == 0
     assert "4 runs in the pool, 4 complete, 0 to run" in capsys.readouterr().out
+
+
+def test_an_evaluation_pass_reports_the_val_score_of_the_run_it_evaluated(tmp_path):
+    trained, copy = tmp_path / "seed=1", tmp_path / "report" / "seed=1"
+    _finished(trained)
+    (trained / "summary.json").write_text('{"val": {"score": 0.25}}')
+    (trained / "events.out.tfevents.1.host.0").write_bytes(b"curves")
+    _finished(copy, eval_pass=True)
+    reproduce._with_training(trained, copy)
+    assert (copy / "summary.json").read_text() == '{"val": {"score": 0.25}}'
+    assert (copy / "training" / "events.out.tfevents.1.host.0").read_bytes() == b"curves"

@@ -428,6 +428,21 @@ def _run_all(
     return failed
 
 
+def _with_training(trained: Path, copy: Path) -> None:
+    """An evaluation pass's copy gets the ``summary.json`` and TensorBoard events of the run it
+    evaluated (the events in ``training/``): the pass tests that run's ``best.ckpt``, so the
+    report's val/score and loss columns are that checkpoint's."""
+    import shutil
+
+    if (trained / "summary.json").is_file() and not (copy / "summary.json").exists():
+        shutil.copy2(trained / "summary.json", copy / "summary.json")
+    events = sorted(trained.glob("events.out.tfevents.*"))
+    if events:
+        (copy / "training").mkdir(exist_ok=True)
+        for f in events:
+            shutil.copy2(f, copy / "training" / f.name)
+
+
 def _report(study: str, source: Path, out_root: Path, work: Path, dry: bool, log, seeds) -> None:
     s = STUDIES[study]
     names = list(evaluations([study], seeds) if s.evaluate else plan([study], seeds))
@@ -445,11 +460,10 @@ def _report(study: str, source: Path, out_root: Path, work: Path, dry: bool, log
     shutil.rmtree(runs, ignore_errors=True)
     runs.mkdir(parents=True)
     for name in names:
-        shutil.copytree(
-            _folder(source, name),
-            runs / name.removeprefix(f"{study}__"),
-            ignore=shutil.ignore_patterns(*RECORD_IGNORE),
-        )
+        copy = runs / name.removeprefix(f"{study}__")
+        shutil.copytree(_folder(source, name), copy, ignore=shutil.ignore_patterns(*RECORD_IGNORE))
+        if s.evaluate:
+            _with_training(_folder(source, copy.name), copy)
     from egofusion.report.cli import main as report_main
 
     if report_main(cmd[1:]) != 0:
