@@ -1,0 +1,3 @@
+- augment=dissertation
+- seed=1
+- threads=1

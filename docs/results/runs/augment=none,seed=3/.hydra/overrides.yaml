@@ -1,0 +1,3 @@
+- augment=none
+- seed=3
+- threads=1
