@@ -1,0 +1,3 @@
+- augment=dissertation
+- seed=2
+- threads=1

@@ -1,0 +1,3 @@
+- augment=dissertation
+- seed=3
+- threads=1
