@@ -1,0 +1,6 @@
+- ckpt_path='outputs/reproduce/runs/seed=1/checkpoints/best.ckpt'
+- augment=strong
+- seed=1
+- degrade=[brightness_contrast,noise,blur,depth_noise]
+- degrade_scales=[1,2]
+- threads=1

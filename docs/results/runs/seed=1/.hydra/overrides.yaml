@@ -1,0 +1,3 @@
+- augment=strong
+- seed=1
+- threads=1

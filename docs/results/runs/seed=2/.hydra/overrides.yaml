@@ -1,0 +1,3 @@
+- augment=strong
+- seed=2
+- threads=1
