@@ -1,0 +1,3 @@
+- augment=strong
+- seed=3
+- threads=1
