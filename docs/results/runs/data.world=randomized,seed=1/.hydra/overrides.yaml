@@ -1,0 +1,3 @@
+- data.world=randomized
+- seed=1
+- threads=1
