@@ -1,0 +1,3 @@
+- data.world=randomized
+- seed=2
+- threads=1

@@ -1,0 +1,3 @@
+- data.world=randomized
+- seed=3
+- threads=1
