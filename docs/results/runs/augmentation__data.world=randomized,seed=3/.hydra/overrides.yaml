@@ -1,0 +1,6 @@
+- ckpt_path='outputs/reproduce/runs/data.world=randomized,seed=3/checkpoints/best.ckpt'
+- data.world=randomized
+- seed=3
+- degrade=[brightness_contrast,noise,blur,depth_noise]
+- degrade_scales=[1,2]
+- threads=1
