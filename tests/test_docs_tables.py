@@ -69,21 +69,21 @@ def test_a_changed_result_file_makes_the_page_stale(copy: Path):
 
 def test_a_missing_study_is_skipped_and_a_new_one_picked_up(copy: Path):
     shutil.rmtree(copy / "docs/results/precision")
-    shutil.copytree(copy / "docs/results/batch_size", copy / "docs/results/augmentation")
+    shutil.copytree(copy / "docs/results/batch_size", copy / "docs/results/imu")
     write(copy)
     readme = (copy / README).read_text(encoding="utf-8")
     assert "[precision](docs/results/precision/report.md)" not in readme
-    assert "| augmentation | 8 / 12 / 16 |" in readme
-    assert "`docs/results/augmentation/report.csv`" in readme
+    assert "| IMU | 8 / 12 / 16 |" in readme
+    assert "`docs/results/imu/report.csv`" in readme
     studies = (copy / STUDIES_MD).read_text(encoding="utf-8")
     assert "`docs/results/precision/report.md` is not published yet" in studies
     # The new folder needs a section in STUDIES.md; the check says so, and nothing else.
     problems = check(copy)
-    assert [(p.page, p.block, p.line) for p in problems] == [(STUDIES_MD, "study:augmentation", 0)]
-    assert "docs/results/augmentation/ is published" in str(problems[0])
+    assert [(p.page, p.block, p.line) for p in problems] == [(STUDIES_MD, "study:imu", 0)]
+    assert "docs/results/imu/ is published" in str(problems[0])
     text = (copy / STUDIES_MD).read_text(encoding="utf-8")
-    marker = "<!-- generated: study:augmentation -->\n<!-- end generated -->\n"
-    (copy / STUDIES_MD).write_text(text + "\n## Published: augmentation\n\n" + marker)
+    marker = "<!-- generated: study:imu -->\n<!-- end generated -->\n"
+    (copy / STUDIES_MD).write_text(text + "\n## Published: IMU\n\n" + marker)
     write(copy)
     assert check(copy) == []
 
