@@ -83,8 +83,14 @@ def test_recorded_runs_are_not_run_again_and_passes_retrain_without_checkpoint(t
     assert set(jobs) == {"seed=2", "seed=3"}
     assert jobs["seed=2"].train is not None, "its pass needs the checkpoint: train again"
     assert jobs["seed=3"].train is None and list(jobs["seed=3"].evals) == ["robustness__seed=3"]
-    # A record is the run folder without its checkpoints, replacing an older one atomically.
-    reproduce.record(pool / "seed=3", records, "seed=3")
+    # A record is the run folder without its checkpoints, replacing an older one atomically,
+    # and it names no machine's folders.
+    (pool / "seed=3" / "config_resolved.yaml").write_text(
+        f"dirpath: {(pool / 'seed=3').resolve()}/checkpoints\ncache_dir: {tmp_path.resolve()}/c\n"
+    )
+    reproduce.record(pool / "seed=3", records, "seed=3", root=tmp_path)
+    text = (records / "seed=3" / "config_resolved.yaml").read_text()
+    assert text == "dirpath: ./checkpoints\ncache_dir: <checkout>/c\n"
     (pool / "seed=3" / "metrics.json").write_text('{"new": 1}')
     dest = reproduce.record(pool / "seed=3", records, "seed=3")
     assert (dest / "metrics.json").read_text() == '{"new": 1}'

@@ -183,20 +183,25 @@ def _record_ignore(folder: str, names: list[str]) -> set[str]:
     return skip
 
 
-def _scalar_events(src: Path, dest: Path) -> None:
-    """Copy the TensorBoard events file ``src`` to ``dest`` with its image summaries left out
-    (each event kept byte for byte but those): the curves and test scalars stay, at a tenth
-    of the size."""
+def _scalar_events(src: Path, dest: Path, drop: bytes | None = None) -> None:
+    """Copy the TensorBoard events file ``src`` to ``dest`` (which may be ``src``) with its
+    image summaries left out, and those values whose bytes hold ``drop`` (the hparams text
+    that names a run's absolute paths); each other event byte for byte: the curves and test
+    scalars stay, at a tenth of the size."""
     from tensorboard.backend.event_processing.event_file_loader import RawEventFileLoader
     from tensorboard.compat.proto import event_pb2
     from tensorboard.summary.writer.record_writer import RecordWriter
 
+    def dropped(v) -> bool:
+        return v.HasField("image") or (drop is not None and drop in v.SerializeToString())
+
+    raws = list(RawEventFileLoader(str(src)).Load())
     with open(dest, "wb") as f:
         writer = RecordWriter(f)
-        for raw in RawEventFileLoader(str(src)).Load():
+        for raw in raws:
             event = event_pb2.Event.FromString(raw)
-            if event.HasField("summary") and any(v.HasField("image") for v in event.summary.value):
-                keep = [v for v in event.summary.value if not v.HasField("image")]
+            if event.HasField("summary") and any(dropped(v) for v in event.summary.value):
+                keep = [v for v in event.summary.value if not dropped(v)]
                 if not keep:
                     continue
                 del event.summary.value[:]
@@ -216,10 +221,38 @@ def _copy_record_file(src: str, dest: str) -> None:
     shutil.copy2(src, dest)
 
 
-def record(src: Path, records: Path, name: str) -> Path:
+#: The text files of a record whose absolute paths :func:`_relative_paths` rewrites.
+RECORD_TEXT = (".yaml", ".log", ".md", ".csv", ".json")
+
+
+def _relative_paths(folder: Path, run: Path, root: Path) -> None:
+    """In the text files of the record ``folder``, the run folder's absolute path becomes
+    ``.`` and the checkout the run was launched from becomes ``<checkout>``: a record names
+    no machine's folders (Hydra's configs and logs hold absolute paths)."""
+    pairs = [(str(run.resolve()), "."), (str(root.resolve()), "<checkout>")]
+    for path in folder.rglob("*"):
+        if path.name.startswith("events.out.tfevents.") and path.is_file():
+            try:
+                _scalar_events(path, path, drop=str(root.resolve()).encode())
+            except Exception:  # a truncated file of a killed run: left as it is
+                pass
+            continue
+        if path.suffix not in RECORD_TEXT or not path.is_file():
+            continue
+        text = path.read_text(encoding="utf-8", errors="surrogateescape")
+        new = text
+        for old, short in pairs:
+            new = new.replace(old, short)
+        if new != text:
+            path.write_text(new, encoding="utf-8", errors="surrogateescape")
+
+
+def record(src: Path, records: Path, name: str, root: Path | None = None) -> Path:
     """Copy the finished run folder ``src`` without checkpoints and figures to
     ``records/name``, atomically: into a temporary sibling, then renamed over the old record
-    (a killed copy leaves only the temporary folder, which the next record replaces)."""
+    (a killed copy leaves only the temporary folder, which the next record replaces). Paths
+    under ``root`` (default: the working directory the runs were launched from) are written
+    relative (:func:`_relative_paths`)."""
     import shutil
 
     dest = records / name
@@ -227,6 +260,7 @@ def record(src: Path, records: Path, name: str) -> Path:
     shutil.rmtree(tmp, ignore_errors=True)
     records.mkdir(parents=True, exist_ok=True)
     shutil.copytree(src, tmp, ignore=_record_ignore, copy_function=_copy_record_file)
+    _relative_paths(tmp, src, root if root is not None else Path.cwd())
     if dest.exists():
         old = records / f".{name}.old-{os.getpid()}"
         os.replace(dest, old)

@@ -211,7 +211,7 @@ loss:
 callbacks:
   model_checkpoint:
     _target_: egofusion.training.checkpoint.BestCheckpoint
-    dirpath: /work/main/outputs/final-tree/outputs/reproduce/runs/augmentation__data.world=randomized,seed=1/checkpoints
+    dirpath: ./checkpoints
     filename: best
     monitor: val/score
     mode: min
@@ -221,7 +221,7 @@ callbacks:
     auto_insert_metric_name: false
   last_checkpoint:
     _target_: lightning.pytorch.callbacks.ModelCheckpoint
-    dirpath: /work/main/outputs/final-tree/outputs/reproduce/runs/augmentation__data.world=randomized,seed=1/checkpoints
+    dirpath: ./checkpoints
     filename: last
     monitor: null
     save_top_k: 1
@@ -259,7 +259,7 @@ trainer:
   enable_model_summary: true
 logger:
   _target_: egofusion.training.loggers.TensorBoardLogger
-  save_dir: /work/main/outputs/final-tree/outputs/reproduce/runs/augmentation__data.world=randomized,seed=1
+  save_dir: .
   name: ''
   version: ''
   default_hp_metric: false

@@ -146,21 +146,21 @@ hydra:
   runtime:
     version: 1.3.8
     version_base: '1.3'
-    cwd: /work/main/outputs/final-tree
+    cwd: <checkout>
     config_sources:
     - path: hydra.conf
       schema: pkg
       provider: hydra
-    - path: /work/main/outputs/final-tree/conf
+    - path: <checkout>/conf
       schema: file
       provider: main
-    - path: /work/main/outputs/final-tree/sweeps
+    - path: <checkout>/sweeps
       schema: file
       provider: egofusion-sweeps
     - path: ''
       schema: structured
       provider: schema
-    output_dir: /work/main/outputs/final-tree/outputs/reproduce/runs/augmentation__data.world=randomized,seed=3
+    output_dir: .
     choices:
       hparams_search: null
       experiment: null
