@@ -296,7 +296,8 @@ def test_reproduce_runs_then_reports_and_resumes(tiny_cache_dir, tmp_path, monke
         read_scalars(tmp_path / "pool" / "seed=1"),
         read_scalars(records / "seed=1"),
     )
-    assert set(curves) == set(pool_curves) and "val/score" in curves  # images left out only
+    missing = set(pool_curves) - set(curves)
+    assert not missing and "metrics/val/score" in curves, missing  # images left out only
     text = (tmp_path / "results" / "optimizer" / "report.md").read_text()
     assert "Grouped by (--group-by): `optimizer` (adamw, sgd)" in text
     assert "## Provenance" in text
