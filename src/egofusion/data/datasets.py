@@ -305,18 +305,21 @@ class FrameDataset(Dataset):
             self._pack(i, {m: x[b, 0] for m, x in batch.items()}) for b, i in enumerate(indices)
         ]
 
+    def _row(self, i: int, m: str) -> torch.Tensor:
+        """Sample ``i``'s rows ``(k, *row)`` of modality ``m``, as a tensor, unnormalised."""
+        seq, t = self.indices[i]
+        stop = t + 2 if m in self._next else t + 1
+        return get_modality(m).to_tensor(self.entries[seq].array(m)[t:stop])
+
     def read_rows(
         self, i: int, photometric: Mapping[str, Callable[[torch.Tensor], torch.Tensor]] | None
     ) -> dict[str, torch.Tensor]:
         """Sample ``i``'s rows ``(k, *row)`` of each modality, as tensors, unnormalised; a
         modality whose declaration has no ``augmentation_batch`` gets its draw here, per sample
         (the others in :meth:`finish_batch`)."""
-        seq, t = self.indices[i]
-        e = self.entries[seq]
         out: dict[str, torch.Tensor] = {}
         for m in self.modalities:
-            stop = t + 2 if m in self._next else t + 1
-            x = get_modality(m).to_tensor(e.array(m)[t:stop])  # (k, *row)
+            x = self._row(i, m)
             if photometric is not None and m in photometric and m not in self._batched:
                 x = photometric[m](x)
             out[m] = x
@@ -347,12 +350,9 @@ class FrameDataset(Dataset):
         """Sample ``i`` with given augmentation draws (None: none), each applied to this sample
         alone and normalised alone: what a batch of one gives, and the reference
         :meth:`__getitems__` is tested against (``tests/test_augment.py``)."""
-        seq, t = self.indices[i]
-        e = self.entries[seq]
         out: dict[str, torch.Tensor] = {}
         for m in self.modalities:
-            stop = t + 2 if m in self._next else t + 1
-            x = get_modality(m).to_tensor(e.array(m)[t:stop])  # (k, *row)
+            x = self._row(i, m)
             if photometric is not None and m in photometric:
                 x = photometric[m](x)
             out[m] = self._normalize[m](x)
