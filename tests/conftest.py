@@ -82,13 +82,19 @@ def run_train():
     return _run_app
 
 
-@pytest.fixture(scope="module")
-def tiny_run(tiny_cache_dir, tmp_path_factory) -> Path:
-    """One tiny training run (2 epochs), shared by the tests of a module."""
+@pytest.fixture(scope="session")
+def tiny_run_process(tiny_cache_dir, tmp_path_factory) -> tuple[Path, subprocess.CompletedProcess]:
+    """One tiny training run (2 epochs) for the whole session, and its console: the run folder
+    and the finished process. Tests read the folder and never write into it."""
     work = tmp_path_factory.mktemp("e2e")
     run_dir = work / "run"
-    _run_app(_tiny_overrides(tiny_cache_dir, run_dir), cwd=work)
-    return run_dir
+    return run_dir, _run_app(_tiny_overrides(tiny_cache_dir, run_dir), cwd=work)
+
+
+@pytest.fixture(scope="session")
+def tiny_run(tiny_run_process) -> Path:
+    """The folder of the session's tiny training run (read only)."""
+    return tiny_run_process[0]
 
 
 def compose_config(

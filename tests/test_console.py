@@ -98,9 +98,8 @@ def test_lightning_noise_filter(message, kept):
 
 
 @pytest.fixture(scope="module")
-def tiny_console(tiny_cache_dir, tiny_overrides, run_train, tmp_path_factory):
-    work = tmp_path_factory.mktemp("console")
-    proc = run_train(tiny_overrides(tiny_cache_dir, work / "run"), cwd=work)
+def tiny_console(tiny_run_process):
+    proc = tiny_run_process[1]
     return proc.stdout, proc.stderr
 
 
