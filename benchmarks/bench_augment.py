@@ -29,7 +29,6 @@ generated from the newest such file (``python -m egofusion.report.docs_tables --
 from __future__ import annotations
 
 import argparse
-import os
 import statistics
 import time
 import warnings
@@ -42,14 +41,12 @@ import torch
 import yaml
 from torch.utils.data import Dataset
 
-from egofusion.bench.report import write_json
+from egofusion.bench.report import publish
 from egofusion.bench.suite import host_info
 from egofusion.data.datamodule import EgoMotionDataModule
 from egofusion.data.flow import compute_flow
 from egofusion.data.loaders import seeded_loader
 from egofusion.evaluation.degrade import DEFAULT_STRENGTHS, parse_degradations
-from egofusion.hardware import cpu_slug
-from egofusion.provenance import provenance
 
 REPO = Path(__file__).resolve().parents[1]
 CONF = REPO / "conf" / "augment"
@@ -202,8 +199,6 @@ def main() -> None:
         f"{KITTI_CROP[0]}x{KITTI_CROP[1]}": time_dis(*kitti, 10),
     }
     change = flow_change(dms["none"], pairs=args.pairs)
-    if hasattr(os, "getloadavg"):
-        host["loadavg_1min_end"] = os.getloadavg()[0]
 
     result = {
         "benchmark": "bench_augment",
@@ -221,7 +216,6 @@ def main() -> None:
         "flow_change_rms_px": change,
         "flow_augment": {arm: (dms[arm].augment or {}).get("flow") for arm in ARMS},
         "host": host,
-        "provenance": provenance(started=started),
     }
     print(
         f"CPU: {host['cpu_model']}, 1 thread, {args.reps} reps x {batches} batches of "
@@ -235,12 +229,7 @@ def main() -> None:
         print(f"DIS medium, one pair at {size}: {ms['median']:.2f} ms")
     for key, c in change.items():
         print(f"DIS flow change under {key}: {c['rms_px']:.3f} px RMS")
-    load = host.get("loadavg_1min"), host.get("loadavg_1min_end")
-    print(f"1-minute load average at the start / end: {load[0]} / {load[1]}")
-    day = result["provenance"]["end"][:10]
-    out = args.out or BENCH / f"augment_{cpu_slug(host)}_{day}.json"
-    write_json(out, result)
-    print(f"wrote {out}")
+    publish(result, "augment", BENCH, out=args.out, started=started)
 
 
 if __name__ == "__main__":

@@ -19,9 +19,9 @@ step's time and a provenance block.
 from __future__ import annotations
 
 import argparse
-import os
 import statistics
 import time
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -30,12 +30,11 @@ from hydra import compose, initialize_config_dir
 from hydra.core.global_hydra import GlobalHydra
 from hydra.utils import instantiate
 
-from egofusion.bench.report import write_json
+from egofusion.bench.report import publish
 from egofusion.bench.stats import paired_ratios, spread
 from egofusion.bench.suite import host_info
-from egofusion.hardware import cpu_slug
+from egofusion.bench.timing import interleaved_ms
 from egofusion.models.loss import PoseLoss
-from egofusion.provenance import provenance
 
 REPO = Path(__file__).resolve().parents[1]
 CONF = str(REPO / "conf")
@@ -71,28 +70,25 @@ def batch_for(model: torch.nn.Module) -> dict[str, torch.Tensor]:
 def measure(stage: str, reps: int) -> dict[str, dict[str, Any]]:
     torch.manual_seed(0)
     loss = PoseLoss()
-    arms = {}
+    models = {}
+
+    def step(model, opt, batch):
+        value = loss(model(batch).pose, batch["target"])["loss"]
+        opt.zero_grad(set_to_none=True)
+        value.backward()
+        opt.step()
+
+    steps = {}
     for name, overrides in ARMS.items():
-        model = build(stage, overrides)
+        model = models[name] = build(stage, overrides)
         opt = torch.optim.AdamW(model.parameters(), lr=1e-4, fused=True)
-        arms[name] = (model, opt, batch_for(model), [])
-    for i in range(reps + 2):
-        for model, opt, batch, times in arms.values():
-            t0 = time.perf_counter()
-            out = model(batch)
-            value = loss(out.pose, batch["target"])["loss"]
-            opt.zero_grad(set_to_none=True)
-            value.backward()
-            opt.step()
-            if i >= 2:
-                times.append(time.perf_counter() - t0)
-    base = [t * 1000 for t in arms[BASE][3]]
+        steps[name] = partial(step, model, opt, batch_for(model))
+    times = interleaved_ms(steps, reps, alternate=False)
     out = {}
-    for name, (model, _, _, times) in arms.items():
-        ms = [t * 1000 for t in times]
-        over = paired_ratios(ms, base)
+    for name, ms in times.items():
+        over = paired_ratios(ms, times[BASE])
         out[name] = {
-            "parameters": sum(p.numel() for p in model.parameters()),
+            "parameters": sum(p.numel() for p in models[name].parameters()),
             "step_ms": statistics.median(ms),
             "min_ms": min(ms),
             "max_ms": max(ms),
@@ -116,8 +112,6 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     host = host_info()  # after the thread count is set: the block records it
     results = {stage: measure(stage, args.reps) for stage in args.stages}
-    if hasattr(os, "getloadavg"):
-        host["loadavg_1min_end"] = os.getloadavg()[0]
     result = {
         "benchmark": "bench_imu",
         "input_hw": [H, W],
@@ -129,7 +123,6 @@ def main() -> None:
         "base": BASE,
         "stages": results,
         "host": host,
-        "provenance": provenance(started=started),
     }
     print(f"CPU: {host['cpu_model']}, torch threads {args.threads}, {args.reps} steps an arm")
     print(f"{'stage':<14}{'arm':<16}{'parameters':>12}{'step ms':>9}{'range ms':>14}{'vs base':>9}")
@@ -140,12 +133,7 @@ def main() -> None:
                 f"{stage:<14}{name:<16}{r['parameters']:>12,}{r['step_ms']:>9.1f}{span:>14}"
                 f"{r['step_over_base']:>8.2f}x"
             )
-    load = host.get("loadavg_1min"), host.get("loadavg_1min_end")
-    print(f"1-minute load average at the start / end: {load[0]} / {load[1]}")
-    day = result["provenance"]["end"][:10]
-    out = args.out or BENCH / f"imu_{cpu_slug(host)}_{day}.json"
-    write_json(out, result)
-    print(f"wrote {out}")
+    publish(result, "imu", BENCH, out=args.out, started=started)
 
 
 if __name__ == "__main__":

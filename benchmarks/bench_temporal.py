@@ -30,9 +30,9 @@ from __future__ import annotations
 import argparse
 import copy
 import json
-import os
 import sys
 import time
+from functools import partial
 from pathlib import Path
 
 import yaml
@@ -104,11 +104,10 @@ def main(argv: list[str] | None = None) -> int:
     import torch
 
     from egofusion.bench.models import build_model, pose_loss, train_step
-    from egofusion.bench.report import write_json
+    from egofusion.bench.report import publish
     from egofusion.bench.stats import paired_ratios, spread
     from egofusion.bench.suite import host_info
-    from egofusion.hardware import cpu_slug
-    from egofusion.provenance import provenance
+    from egofusion.bench.timing import interleaved_ms
 
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--repeats", type=int, default=7)
@@ -127,17 +126,18 @@ def main(argv: list[str] | None = None) -> int:
     runs = {}
     for arm in ARMS:
         model, opt, batch = build(arm, stage)
-        for _ in range(2):  # warm-up (oneDNN primitive caches, allocator)
-            train_step(model, loss_fn, opt, batch)
-        runs[arm] = {"model": model, "opt": opt, "batch": batch, "ms": []}
-    for r in range(a.repeats):
-        for arm in ARMS if r % 2 == 0 else ARMS[::-1]:
-            v = runs[arm]
-            t0 = time.perf_counter()
-            for _ in range(a.steps):
-                train_step(v["model"], loss_fn, v["opt"], v["batch"])
-            v["ms"].append(1e3 * (time.perf_counter() - t0) / a.steps)
-        print(f"repeat {r + 1}/{a.repeats} done", file=sys.stderr)
+        runs[arm] = {"model": model, "opt": opt, "batch": batch}
+    times = interleaved_ms(
+        {
+            arm: partial(train_step, v["model"], loss_fn, v["opt"], v["batch"])
+            for arm, v in runs.items()
+        },
+        a.repeats,
+        steps=a.steps,
+        progress=lambda r: print(f"repeat {r}/{a.repeats} done", file=sys.stderr),
+    )
+    for arm, ms in times.items():
+        runs[arm]["ms"] = ms
     result = {
         "benchmark": "bench_temporal",
         "model": "intermediate fusion, rgb | flow+depth, 2x resnet18, per-DoF heads",
@@ -180,10 +180,7 @@ def main(argv: list[str] | None = None) -> int:
             **spread("fwd_bwd_ms", ms),
             "fwd_bwd_ms_per_repeat": ms,
         }
-    if hasattr(os, "getloadavg"):
-        host["loadavg_1min_end"] = os.getloadavg()[0]
     result["host"] = host
-    result["provenance"] = provenance(started=started)
 
     print(f"CPU: {host['cpu_model']}, 1 thread, {a.repeats} repeats x {a.steps} steps")
     for arm, v in result["arms"].items():
@@ -202,12 +199,7 @@ def main(argv: list[str] | None = None) -> int:
             f"{kind:12s} temporal layers alone: {v['fwd_bwd_ms']:.2f} ms "
             f"[{v['fwd_bwd_ms_min']:.2f} .. {v['fwd_bwd_ms_max']:.2f}] forward + backward"
         )
-    load = host.get("loadavg_1min"), host.get("loadavg_1min_end")
-    print(f"1-minute load average at the start / end: {load[0]} / {load[1]}")
-    day = result["provenance"]["end"][:10]
-    out = a.out or BENCH / f"temporal_{cpu_slug(host)}_{day}.json"
-    write_json(out, result)
-    print(f"wrote {out}")
+    publish(result, "temporal", BENCH, out=a.out, started=started)
     return 0
 
 

@@ -15,12 +15,42 @@ import numpy as np
 from egofusion.atomic import atomic_write_text
 from egofusion.bench.targets import RANGED, TARGETS
 
-__all__ = ["write_json", "render_table"]
+__all__ = ["write_json", "publish", "render_table"]
 
 
 def write_json(path: str | os.PathLike, result: Mapping[str, Any]) -> Path:
     """Write ``result`` as indented JSON, atomically (temp sibling, then rename)."""
     return atomic_write_text(path, json.dumps(result, indent=2, default=_json_default) + "\n")
+
+
+def publish(
+    result: dict[str, Any],
+    name: str,
+    folder: str | os.PathLike,
+    out: str | os.PathLike | None = None,
+    started: float | None = None,
+) -> Path:
+    """Finish a benchmark script's ``result`` and write it.
+
+    Sets the host block's 1-minute load average at the end (``result["host"]``, from
+    ``suite.host_info`` at the start) and the provenance block (commit, command, machine,
+    ``started`` to now), prints the load at the start and the end, then writes
+    ``<folder>/<name>_<cpu>_<date>.json`` (or ``out``) atomically and prints its path."""
+    from egofusion.hardware import cpu_slug
+    from egofusion.provenance import provenance
+
+    host = result["host"]
+    if hasattr(os, "getloadavg"):
+        host["loadavg_1min_end"] = os.getloadavg()[0]
+    result["provenance"] = provenance(started=started)
+    print(
+        "1-minute load average at the start / end: "
+        f"{host.get('loadavg_1min')} / {host.get('loadavg_1min_end')}"
+    )
+    day = result["provenance"]["end"][:10]
+    path = write_json(out or Path(folder) / f"{name}_{cpu_slug(host)}_{day}.json", result)
+    print(f"wrote {path}")
+    return path
 
 
 def _json_default(o: Any) -> Any:
