@@ -1,0 +1,4 @@
+- ckpt_path='outputs/reproduce/runs/seed=1/checkpoints/best.ckpt'
+- seed=1
+- degrade=[brightness_contrast,noise,blur,depth_noise]
+- threads=1

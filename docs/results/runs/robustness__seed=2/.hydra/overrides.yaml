@@ -1,0 +1,4 @@
+- ckpt_path='outputs/reproduce/runs/seed=2/checkpoints/best.ckpt'
+- seed=2
+- degrade=[brightness_contrast,noise,blur,depth_noise]
+- threads=1

@@ -1,0 +1,4 @@
+- ckpt_path='outputs/reproduce/runs/seed=3/checkpoints/best.ckpt'
+- seed=3
+- degrade=[brightness_contrast,noise,blur,depth_noise]
+- threads=1
