@@ -249,6 +249,18 @@ def test_robustness_tables_are_aggregated(tmp_path):
     assert table.loc[("noise", "09"), "n"] == 2
     text = rep.markdown.read_text()
     assert "## Robustness" in text and "| noise | 09 | 2 |" in text
+    # the same table as a file, per configuration (what docs/ is generated from)
+    written = pd.read_csv(tmp_path / "report_robustness.csv", dtype={"sequence": str})
+    assert list(written.columns[:4]) == ["group", "degradation", "sequence", "n"]
+    noise = written[written["degradation"] == "noise"].iloc[0]
+    assert noise["Δ RPE (m) mean"] == pytest.approx(0.3) and noise["n"] == 2
+    assert noise["Δ RPE (m) std"] == pytest.approx(np.std([0.2, 0.4], ddof=1))
+
+
+def test_no_robustness_file_without_robustness_passes(tmp_path):
+    make_run(tmp_path / "seed=1", ["seed=1"], metrics=_metrics(0.1, 1.0))
+    report.write_report(tmp_path)
+    assert not (tmp_path / "report_robustness.csv").exists()
 
 
 def test_resumed_run_keeps_the_last_value_per_step():

@@ -9,6 +9,9 @@ the seed) and writes, into ``DIR`` or ``--out``:
 - ``report.md``: run counts, the varied parameters, the summary and interval tables, Welch's
   t-tests between configurations with plain verdict lines, the incomplete runs, Table 4.2 and
   Table 4.3 per configuration aggregated over seeds, the figures;
+- ``report_robustness.csv``, where the runs have robustness passes: Table 4.3 per
+  configuration, degradation and test sequence, mean and std over seeds of each metric and of
+  its change from the clean pass;
 - ``report_plots/``: loss curves (Fig. 4.1 style) and bars of the compared metrics with their
   confidence intervals.
 

@@ -23,7 +23,12 @@ from egofusion.report.markdown import render_report
 from egofusion.report.plots import plot_loss_curves, plot_test_metrics
 from egofusion.report.runs import PLOTS_DIR, Run, collect_runs
 from egofusion.report.stats import Comparison
-from egofusion.report.tables import detectable_differences, significance, summary_table
+from egofusion.report.tables import (
+    detectable_differences,
+    robustness_summary,
+    significance,
+    summary_table,
+)
 
 __all__ = ["Report", "write_report"]
 
@@ -71,6 +76,26 @@ def _grouping_keys(runs: Sequence[Run], root: Path, group_by: Sequence[str] | No
     return keys
 
 
+#: Table 4.3 over seeds, per configuration (written where the runs have robustness passes).
+ROBUSTNESS_CSV = "report_robustness.csv"
+
+
+def robustness_frame(labelled: dict[str, Sequence[Run]]) -> pd.DataFrame | None:
+    """``report_robustness.csv``: a row per configuration, degradation and test sequence (and
+    their mean): ``group``, ``degradation``, ``sequence``, ``n``, then ``<column> mean`` and
+    ``<column> std`` over seeds of each metric of the runs' ``robustness.csv`` and its change
+    from the clean pass (``Δ RPE (m) mean`` ...)."""
+    frames = []
+    for label, members in labelled.items():
+        table = robustness_summary([r for r in members if r.robustness is not None])
+        if table is not None:
+            frames.append(table.reset_index().assign(group=label))
+    if not frames:
+        return None
+    frame = pd.concat(frames, ignore_index=True)
+    return frame[["group", *[c for c in frame.columns if c != "group"]]]
+
+
 def write_report(
     root: PathLike, out_dir: PathLike | None = None, group_by: Sequence[str] | None = None
 ) -> Report:
@@ -112,6 +137,9 @@ def write_report(
 
     csv_path, md_path = out / "report.csv", out / "report.md"
     atomic_write_text(csv_path, summary.to_csv(index=False, lineterminator="\n"))
+    robust = robustness_frame(labelled)
+    if robust is not None:
+        atomic_write_text(out / ROBUSTNESS_CSV, robust.to_csv(index=False, lineterminator="\n"))
     own = provenance(started=started)
     detectable = detectable_differences(groups, keys)
     text = render_report(

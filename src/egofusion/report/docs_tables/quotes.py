@@ -15,7 +15,7 @@ from egofusion.report.docs_tables.pages import EVALUATION, PERFORMANCE, REAL_KIT
 from egofusion.report.docs_tables.results import (
     BENCH,
     RESULTS,
-    ROBUSTNESS,
+    ROBUSTNESS_CSV,
     _arm_label,
     _cells,
     _read_json,
@@ -24,6 +24,7 @@ from egofusion.report.docs_tables.results import (
     _summary_csv,
     _table_lines,
     per_sequence,
+    robustness_means,
 )
 
 AMD_QUICK = "quick_amd-epyc-avx2_2026-12-17.json"
@@ -75,21 +76,16 @@ def _arm_figures(folder: str, arm: str) -> Callable[[Path], str]:
     return value
 
 
-def _robust_mean(root: Path) -> pd.DataFrame:
-    frame = pd.read_csv(root / RESULTS / ROBUSTNESS / "robustness.csv", dtype={"sequence": str})
-    return frame[frame["sequence"] == "mean"].set_index("degradation")
-
-
 def _robust_worst(root: Path) -> str:
-    worst = _robust_mean(root).drop("clean").sort_values("Δ RPE (m)").iloc[-1]
-    return f"{worst['Δ RPE (m)']:+.3f} m and {worst['Δ RPE (deg)']:+.2f} deg"
+    worst = robustness_means(root).drop("clean").sort_values("Δ RPE (m) mean").iloc[-1]
+    return f"{worst['Δ RPE (m) mean']:+.3f} m and {worst['Δ RPE (deg) mean']:+.2f} deg"
 
 
 def _robust_others(root: Path) -> str:
-    frame = _robust_mean(root).drop("clean").sort_values("Δ RPE (m)").iloc[:-1]
+    frame = robustness_means(root).drop("clean").sort_values("Δ RPE (m) mean").iloc[:-1]
     return (
-        f"at most {frame['Δ RPE (m)'].abs().max():.3f} m and "
-        f"{frame['Δ RPE (deg)'].abs().max():.3f} deg"
+        f"at most {frame['Δ RPE (m) mean'].abs().max():.3f} m and "
+        f"{frame['Δ RPE (deg) mean'].abs().max():.3f} deg"
     )
 
 
@@ -233,14 +229,14 @@ QUOTES: tuple[Quote, ...] = (
     ),
     Quote(
         EVALUATION,
-        "+0.096 m and +0.65 deg",
-        f"{RESULTS}/{ROBUSTNESS}/robustness.csv, the mean row with the largest Δ RPE (m)",
+        "+0.010 m and +0.26 deg",
+        f"{ROBUSTNESS_CSV}, the mean row with the largest mean Δ RPE (m)",
         _robust_worst,
     ),
     Quote(
         EVALUATION,
-        "at most 0.005 m and 0.035 deg",
-        f"{RESULTS}/{ROBUSTNESS}/robustness.csv, the other degradations' mean rows",
+        "at most 0.011 m and 0.021 deg",
+        f"{ROBUSTNESS_CSV}, the other degradations' mean rows",
         _robust_others,
     ),
 )

@@ -8,25 +8,25 @@ import os
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 
-import pandas as pd
-
 from egofusion.report.docs_tables.formatting import _link, _md_table, _mean_std
 from egofusion.report.docs_tables.results import (
     COMMAND,
     DEFAULT_ARM,
     RESULTS,
     ROBUSTNESS,
+    ROBUSTNESS_CSV,
     STUDIES,
     _arm_columns,
     _arm_label,
     _main_job,
+    _pm,
     _report_md,
     _report_provenance,
-    _robustness_provenance,
     _section,
     _short,
     _summary_csv,
     per_sequence,
+    robustness_means,
 )
 
 
@@ -79,25 +79,23 @@ def results_at_a_glance(root: Path, page: Path) -> str:
         )
         sources.append(csv.as_posix())
         provenance.append((study.folder, _report_provenance(root, study.folder)))
-    robust = RESULTS / ROBUSTNESS / "robustness.csv"
-    if (root / robust).is_file():
-        frame = pd.read_csv(root / robust, dtype={"sequence": str})
-        means = frame[frame["sequence"] == "mean"]
-        clean = means[means["degradation"] == "clean"].iloc[0]
-        worst = means[means["degradation"] != "clean"].sort_values("Δ RPE (m)").iloc[-1]
+    if (root / ROBUSTNESS_CSV).is_file():
+        means = robustness_means(root)
+        clean = means.loc["clean"]
+        worst = means.drop("clean").sort_values("Δ RPE (m) mean").iloc[-1]
         rows.append(
             [
                 "robustness",
-                f"worst of {len(means) - 1}: {worst['degradation']}",
-                f"{worst['Δ RPE (m)']:+.3f} (clean {clean['RPE (m)']:.3f})",
-                f"{worst['Δ t_rel (%)']:+.1f} (clean {clean['t_rel (%)']:.1f})",
-                "the largest change in test RPE among the degradations (one model)",
-                _link(page, RESULTS / ROBUSTNESS / "robustness.md", ROBUSTNESS),
+                f"worst of {len(means) - 1}: {worst.name}",
+                f"{_pm(worst, 'Δ RPE (m)', '.3f', '+')} (clean {clean['RPE (m) mean']:.3f})",
+                f"{_pm(worst, 'Δ t_rel (%)', '.1f', '+')} (clean {clean['t_rel (%) mean']:.1f})",
+                f"the largest mean change in test RPE among the degradations "
+                f"({int(worst['n'])} seeds of the default model)",
+                _link(page, RESULTS / ROBUSTNESS / "report.md", ROBUSTNESS),
             ]
         )
-        sources.append(robust.as_posix())
-        prov = root / RESULTS / ROBUSTNESS / "robustness.json"
-        provenance.append((ROBUSTNESS, _robustness_provenance(prov) if prov.is_file() else None))
+        sources.append(ROBUSTNESS_CSV.as_posix())
+        provenance.append((ROBUSTNESS, _report_provenance(root, ROBUSTNESS)))
     header = ["study", "arm", "test RPE (m)", "t_rel (%)", "verdict (Welch over seeds)", "report"]
     lines = _md_table(header, rows, "llrrll")
     lines += [

@@ -165,10 +165,22 @@ def _cpu_name(machine: Mapping[str, Any]) -> str:
     return f"{model}, {cores} cores" if cores else str(model)
 
 
-def _robustness_provenance(path: Path) -> str:
-    record = json.loads(path.read_text(encoding="utf-8"))
-    block = record.get("provenance", record)
-    return f"commit {_short(block)} on {_cpu_name(block.get('machine') or {})}"
+#: The robustness study's Table 4.3 over seeds (``egofusion-report``'s report_robustness.csv).
+ROBUSTNESS_CSV = RESULTS / ROBUSTNESS / "report_robustness.csv"
+
+
+def robustness_means(root: Path) -> pd.DataFrame:
+    """The robustness study's rows averaged over the test sequences, indexed by degradation
+    (``clean`` first): ``n`` seeds, ``<column> mean`` and ``<column> std`` over seeds."""
+    frame = pd.read_csv(root / ROBUSTNESS_CSV, dtype={"sequence": str})
+    return frame[frame["sequence"] == "mean"].set_index("degradation")
+
+
+def _pm(row: pd.Series, column: str, fmt: str, sign: str = "") -> str:
+    """``M ± S`` of ``<column> mean`` / ``std`` (the mean alone below two seeds)."""
+    mean, std = row[f"{column} mean"], row.get(f"{column} std")
+    text = format(mean, sign + fmt)
+    return text if int(row["n"]) < 2 or pd.isna(std) else f"{text} ± {std:{fmt}}"
 
 
 def _main_job(root: Path) -> tuple[Path, dict[str, Any]]:

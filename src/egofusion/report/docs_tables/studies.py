@@ -5,14 +5,14 @@ from __future__ import annotations
 from collections.abc import Callable
 from pathlib import Path
 
-import pandas as pd
-
 from egofusion.report.docs_tables.formatting import _md_table
 from egofusion.report.docs_tables.results import (
     RESULTS,
     ROBUSTNESS,
+    ROBUSTNESS_CSV,
+    _pm,
     _report_provenance,
-    _robustness_provenance,
+    robustness_means,
     study_summary,
 )
 
@@ -32,27 +32,28 @@ def _study_block(folder: str) -> Callable[[Path, Path], str]:
 
 
 def robustness_table(root: Path, page: Path) -> str:
-    """EVALUATION.md's table: the mean rows of robustness.csv, deltas to the clean pass."""
-    source = RESULTS / ROBUSTNESS / "robustness.csv"
-    frame = pd.read_csv(root / source, dtype={"sequence": str})
-    means = frame[frame["sequence"] == "mean"]
+    """EVALUATION.md's table: the robustness study's rows averaged over the test sequences,
+    each change from the clean pass as mean ± std over seeds."""
+    means = robustness_means(root)
+    deltas = ("Δ t_rel (%)", "Δ r_rel (deg/100 m)", "Δ RPE (m)", "Δ RPE (deg)")
     rows = []
-    for _, r in means.iterrows():
-        name = str(r["degradation"])
+    for name, r in means.iterrows():
         if name == "clean":
             label = (
-                f"clean (t_rel {r['t_rel (%)']:.3f}, RPE {r['RPE (m)']:.3f} m, "
-                f"{r['RPE (deg)']:.3f} deg)"
+                f"clean (t_rel {_pm(r, 't_rel (%)', '.1f')}, RPE {_pm(r, 'RPE (m)', '.3f')} m, "
+                f"{_pm(r, 'RPE (deg)', '.3f')} deg)"
             )
-            strength = "-"
-        else:
-            parts = name.split("-")
-            label, strength = parts[0], parts[1] if len(parts) > 1 else "-"
-        deltas = ("Δ t_rel (%)", "Δ r_rel (deg/100 m)", "Δ RPE (m)", "Δ RPE (deg)")
-        rows.append([label, strength, *(f"{r[d]:+.3f}" for d in deltas)])
-    header = ["degradation", "strength", "Δ t_rel (%)", "Δ r_rel (deg/100 m)", "Δ RPE (m)"]
-    lines = _md_table([*header, "Δ RPE (deg)"], rows, "lrrrrr")
-    prov = root / RESULTS / ROBUSTNESS / "robustness.json"
-    where = _robustness_provenance(prov) if prov.is_file() else "no provenance block"
-    lines += ["", f"*Mean rows of `{source.as_posix()}`; {where}.*"]
+            rows.append([label, "-", *("0" for _ in deltas)])
+            continue
+        parts = str(name).split("-")
+        strength = parts[1] if len(parts) > 1 else "-"
+        rows.append([parts[0], strength, *(_pm(r, d, ".3f", "+") for d in deltas)])
+    lines = _md_table(["degradation", "strength", *deltas], rows, "lrrrrr")
+    n = int(means["n"].max())
+    where = _report_provenance(root, ROBUSTNESS) or "no provenance.json"
+    lines += [
+        "",
+        f"*Mean over 09 and 10, mean ± std over {n} seeds, from "
+        f"`{ROBUSTNESS_CSV.as_posix()}`; {where}.*",
+    ]
     return "\n".join(lines)
