@@ -69,21 +69,21 @@ def test_a_changed_result_file_makes_the_page_stale(copy: Path):
 
 def test_a_missing_study_is_skipped_and_a_new_one_picked_up(copy: Path):
     shutil.rmtree(copy / "docs/results/precision")
-    shutil.copytree(copy / "docs/results/batch_size", copy / "docs/results/imu")
+    shutil.copytree(copy / "docs/results/batch_size", copy / "docs/results/modality")
     write(copy)
     readme = (copy / README).read_text(encoding="utf-8")
     assert "[precision](docs/results/precision/report.md)" not in readme
-    assert "| IMU | 8 / 12 / 16 |" in readme
-    assert "`docs/results/imu/report.csv`" in readme
+    assert "| modalities | 8 / 12 / 16 |" in readme
+    assert "`docs/results/modality/report.csv`" in readme
     studies = (copy / STUDIES_MD).read_text(encoding="utf-8")
     assert "`docs/results/precision/report.md` is not published yet" in studies
     # The new folder needs a section in STUDIES.md; the check says so, and nothing else.
     problems = check(copy)
-    assert [(p.page, p.block, p.line) for p in problems] == [(STUDIES_MD, "study:imu", 0)]
-    assert "docs/results/imu/ is published" in str(problems[0])
+    assert [(p.page, p.block, p.line) for p in problems] == [(STUDIES_MD, "study:modality", 0)]
+    assert "docs/results/modality/ is published" in str(problems[0])
     text = (copy / STUDIES_MD).read_text(encoding="utf-8")
-    marker = "<!-- generated: study:imu -->\n<!-- end generated -->\n"
-    (copy / STUDIES_MD).write_text(text + "\n## Published: IMU\n\n" + marker)
+    marker = "<!-- generated: study:modality -->\n<!-- end generated -->\n"
+    (copy / STUDIES_MD).write_text(text + "\n## Published: modalities\n\n" + marker)
     write(copy)
     assert check(copy) == []
 
@@ -198,3 +198,7 @@ def test_a_study_written_by_egofusion_report_is_picked_up(copy: Path, tmp_path: 
     # test RPE is the fusion mean over 09 and 10, i.e. rpe itself; mean ± sample std over seeds
     assert "| none / strong | 0.310 ± 0.010 / 0.200 ± 0.010 |" in row
     assert "augmentation: runs at commit fedcba9 on Test CPU 9000, 4 cores" in readme
+    # STUDIES.md's provenance table names the same commit and CPU, and the six runs
+    studies = (copy / "docs/STUDIES.md").read_text(encoding="utf-8")
+    row = next(line for line in studies.splitlines() if line.startswith("| [augmentation]"))
+    assert "| fedcba9 | Test CPU 9000, 4 cores |" in row and "| 6, 0.0 h |" in row

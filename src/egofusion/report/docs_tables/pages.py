@@ -10,7 +10,7 @@ from egofusion.report.docs_tables.imu import imu_drift
 from egofusion.report.docs_tables.performance import bench_by_cpu, train_step_options
 from egofusion.report.docs_tables.readme import fresh_clone, main_job_table, results_at_a_glance
 from egofusion.report.docs_tables.results import STUDIES
-from egofusion.report.docs_tables.studies import _study_block, robustness_table
+from egofusion.report.docs_tables.studies import _study_block, provenance_table, robustness_table
 from egofusion.report.docs_tables.temporal import temporal_cost
 
 README, STUDIES_MD = Path("README.md"), Path("docs/STUDIES.md")
@@ -24,6 +24,7 @@ BLOCKS: dict[tuple[Path, str], Callable[[Path, Path], str]] = {
     (README, "fresh-clone"): fresh_clone,
     (README, "results-at-a-glance"): results_at_a_glance,
     **{(STUDIES_MD, f"study:{s}"): _study_block(s) for s in (x.folder for x in STUDIES)},
+    (STUDIES_MD, "provenance"): provenance_table,
     (EVALUATION, "robustness"): robustness_table,
     (PERFORMANCE, "bench-by-cpu"): bench_by_cpu,
     (PERFORMANCE, "train-step-options"): train_step_options,

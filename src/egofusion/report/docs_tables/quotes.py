@@ -63,19 +63,6 @@ def _csv_row(folder: str, arm: str) -> Callable[[Path], pd.Series]:
     return row
 
 
-def _arm_figures(folder: str, arm: str) -> Callable[[Path], str]:
-    """``val/score M ± S, test RPE M ± S m`` as report.md prints them (4 significant digits)."""
-
-    def value(root: Path) -> str:
-        r = _csv_row(folder, arm)(root)
-        return (
-            f"val/score {r['val_score_mean']:.4g} ± {r['val_score_std']:.4g}, test RPE "
-            f"{r['rpe_trans_mean']:.4g} ± {r['rpe_trans_std']:.4g} m"
-        )
-
-    return value
-
-
 def _robust_worst(root: Path) -> str:
     worst = robustness_means(root).drop("clean").sort_values("Δ RPE (m) mean").iloc[-1]
     return f"{worst['Δ RPE (m) mean']:+.3f} m and {worst['Δ RPE (deg) mean']:+.2f} deg"
@@ -176,18 +163,6 @@ QUOTES: tuple[Quote, ...] = (
             _csv_row("fusion_vs_deepvo", "deepvo")(root)["rpe_trans_mean"],
             _csv_row("fusion_vs_deepvo", "deepvo")(root)["mean_motion_rpe_trans_mean"],
         ),
-    ),
-    Quote(
-        STUDIES_MD,
-        "val/score 0.2798 ± 0.04106, test RPE 0.1552 ± 0.008138 m",
-        f"{RESULTS}/batch_size/report.csv, data.batch_size=12",
-        _arm_figures("batch_size", "12"),
-    ),
-    Quote(
-        STUDIES_MD,
-        "val/score 0.287 ± 0.04573, test RPE 0.1365 ± 0.01075 m",
-        f"{RESULTS}/optimizer/report.csv, optimizer=adamw",
-        _arm_figures("optimizer", "adamw"),
     ),
     Quote(
         EVALUATION,
