@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import subprocess
+from pathlib import Path
 
 import pytest
 
@@ -35,12 +36,18 @@ def test_shared_arms_are_one_set_of_runs():
     assert len(both) == 3 + 3 * (3 + 2 + 2 + 1)  # augmentation: none, dissertation, randomized
 
 
-def test_list_and_dry_run_name_every_folder(capsys, tmp_path):
+def test_list_and_dry_run_name_every_folder(capsys, tmp_path, monkeypatch):
+    repo = Path(__file__).resolve().parents[1]
+    monkeypatch.chdir(repo)
     assert reproduce.main(["--list"]) == 0
     listing = capsys.readouterr().out
     for study in reproduce.STUDIES:
         assert f"docs/results/{study}/" in listing and f"egofusion-reproduce {study}" in listing
-    assert "docs/results/bench/" in listing
+    # every measurement file with the command it records
+    assert "docs/results/bench/" in listing and "docs/results/imu_drift/" in listing
+    for path in (repo / "docs/results/bench").glob("*.json"):
+        assert f"    {path.name}: " in listing
+    assert "main_job_amd-epyc-avx2_2026-12-17.json: python benchmarks/bench_main_job.py" in listing
     argv = ["optimizer", "--dry-run", "--pool", str(tmp_path / "pool"), "+debug=tiny"]
     argv += ["--records", str(tmp_path / "records")]
     assert reproduce.main(argv) == 0
@@ -269,7 +276,6 @@ def test_a_killed_tiny_run_continues_to_the_uninterrupted_end(
 
 @pytest.mark.slow
 def test_reproduce_runs_then_reports_and_resumes(tiny_cache_dir, tmp_path, monkeypatch, capsys):
-    monkeypatch.chdir(tmp_path)
     argv = [
         "optimizer",
         "--seeds",

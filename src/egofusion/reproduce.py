@@ -37,6 +37,7 @@ needs native bf16: on an AVX2-only CPU bf16 is emulated about 400x slower) is re
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import shlex
 import subprocess
@@ -558,7 +559,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(f"docs/results/{study}/  ({s.note or 'runs: ' + str(len(s.runs()))})")
             print(f"    runs: {runs}")
             print(f"    egofusion-reproduce {study}")
-        print("docs/results/bench/  egofusion-bench --quick --json docs/results/bench/<name>.json")
+        for folder in ("bench", "imu_drift"):
+            print(f"docs/results/{folder}/  (measurements: each file the command it records)")
+            for name, command in _recorded_commands(args.out / folder):
+                print(f"    {name}: {command}")
         return 0
     unknown = [n for n in names if n not in STUDIES]
     if unknown:
@@ -587,6 +591,21 @@ def main(argv: Sequence[str] | None = None) -> int:
         _report(study, records, args.out, work, args.dry_run, log, seeds)
     _refresh_docs(args.out, args.dry_run, log)
     return 0
+
+
+def _recorded_commands(folder: Path) -> list[tuple[str, str]]:
+    """(file name, the command its provenance or ``command`` key records) for each JSON in a
+    folder of measurements; "not recorded" where the file predates the provenance block."""
+    out = []
+    for path in sorted(folder.glob("*.json")):
+        try:
+            data = json.loads(path.read_text(encoding="utf-8"))
+        except (OSError, ValueError):
+            out.append((path.name, "unreadable"))
+            continue
+        command = data.get("command") or (data.get("provenance") or {}).get("command")
+        out.append((path.name, command or "not recorded"))
+    return out
 
 
 def _refresh_docs(out: Path, dry: bool, log) -> None:
