@@ -12,6 +12,7 @@ from egofusion.report.docs_tables.readme import fresh_clone, main_job_table, res
 from egofusion.report.docs_tables.results import STUDIES
 from egofusion.report.docs_tables.studies import _study_block, provenance_table, robustness_table
 from egofusion.report.docs_tables.temporal import temporal_cost
+from egofusion.report.docs_tables.world import world_generation
 
 README, STUDIES_MD = Path("README.md"), Path("docs/STUDIES.md")
 EVALUATION, PERFORMANCE = Path("docs/EVALUATION.md"), Path("docs/PERFORMANCE.md")
@@ -28,6 +29,7 @@ BLOCKS: dict[tuple[Path, str], Callable[[Path, Path], str]] = {
     (EVALUATION, "robustness"): robustness_table,
     (PERFORMANCE, "bench-by-cpu"): bench_by_cpu,
     (PERFORMANCE, "train-step-options"): train_step_options,
+    (PERFORMANCE, "world-generation"): world_generation,
     (DATA, "imu-drift"): imu_drift,
     (CONFIGURATION, "augment-figures"): augment_figures,
     (CONFIGURATION, "temporal-cost"): temporal_cost,
