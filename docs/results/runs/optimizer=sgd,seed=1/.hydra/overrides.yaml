@@ -1,0 +1,3 @@
+- optimizer=sgd
+- seed=1
+- threads=1

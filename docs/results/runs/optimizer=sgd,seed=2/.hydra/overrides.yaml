@@ -1,0 +1,3 @@
+- optimizer=sgd
+- seed=2
+- threads=1
