@@ -107,13 +107,20 @@ def test_recorded_runs_are_not_run_again_and_passes_retrain_without_checkpoint(t
     ]  # fmt: skip
 
 
-def test_an_unfinished_run_folder_is_moved_aside_before_its_rerun(tmp_path, capsys):
+def test_an_unfinished_run_folder_is_moved_aside_before_its_rerun(tmp_path, monkeypatch):
     pool = tmp_path / "pool"
     (pool / "seed=1" / "checkpoints").mkdir(parents=True)
     (pool / "seed=1" / "checkpoints" / "best.ckpt").write_bytes(b"a killed run's")
-    runs = {"seed=1": ["seed=1"]}
-    failed = reproduce._run_all(runs, pool, 1, ["--this-flag-makes-train-fail"], False, print)
+    seen = []
+
+    def failing_train(cmd, **kwargs):  # the rerun starts in a clean folder, then fails
+        seen.append(sorted(p.name for p in (pool / "seed=1").iterdir()))
+        return subprocess.CompletedProcess(cmd, 2)
+
+    monkeypatch.setattr(reproduce.subprocess, "run", failing_train)
+    failed = reproduce._run_all({"seed=1": ["seed=1"]}, pool, 1, [], False, print)
     assert failed == ["seed=1"]
+    assert seen == [["reproduce.log"]]
     (aside,) = pool.glob("seed=1.killed-*")
     assert (aside / "checkpoints" / "best.ckpt").read_bytes() == b"a killed run's"
     assert not (pool / "seed=1" / "checkpoints").exists()
