@@ -95,6 +95,8 @@ def test_emulated_precision_is_probed_briefly_and_left_out_of_the_long_steps(mon
     assert g["gemm_peak_gflops_bf16"] == 0.25 and g["sizes"]["bf16"] == gemm.PROBE_N
     assert "400x slower" in g["bf16_note"] and "avx512_bf16" in g["bf16_note"]
 
+    # Which steps run is the point here, not their speed: no emulated bf16 step is timed.
+    monkeypatch.setattr(flops, "time_step", lambda v, loss_fn: 0.01)
     s = bench.BenchSettings.smoke()
     f = flops.measure_flops(s, g["emulated"])
     assert f["precisions"] == ["fp32"] and "bf16" not in f["paper"]
