@@ -1,0 +1,3 @@
+- optimizer=sgd
+- seed=3
+- threads=1
