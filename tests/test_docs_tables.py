@@ -43,16 +43,16 @@ def copy(tmp_path: Path) -> Path:
 def test_a_changed_figure_names_page_block_and_line(copy: Path):
     page = copy / README
     text = page.read_text(encoding="utf-8")
-    assert "| 0.155 ± 0.008 | 17.5 ± 3.5 |" in text
-    page.write_text(
-        text.replace("| 0.155 ± 0.008 | 17.5 ± 3.5 |", "| 0.150 ± 0.008 | 17.5 ± 3.5 |", 1)
-    )
+    row = next(line for line in text.splitlines() if line.startswith("| default configuration |"))
+    rpe = row.split(" | ")[2]  # "0.137 ± 0.007": test RPE, mean ± std over seeds
+    wrong = row.replace(f"| {rpe} |", f"| 9{rpe[1:]} |", 1)
+    page.write_text(text.replace(row, wrong, 1))
     problems = check(copy)
     assert len(problems) == 1, _problems(copy)
     p = problems[0]
     assert (p.page, p.block) == (README, "results-at-a-glance")
     assert p.line == 3  # header, rule, then the default configuration's row
-    assert "0.150 ± 0.008" in p.found and "0.155 ± 0.008" in p.expected
+    assert f"9{rpe[1:]}" in p.found and rpe in p.expected
     assert "README.md" in str(p) and "--write" in str(p)
     write(copy)
     assert check(copy) == []
@@ -128,8 +128,9 @@ def test_bench_tables_name_cpu_commit_and_date():
         data = json.loads(path.read_text())
         prov = data.get("provenance")
         # Files with a table of their own: the training-step options (PERFORMANCE.md), the
-        # augmentation and temporal figures (CONFIGURATION.md, test_docs_tables_figures.py).
-        own = ("bench_train_step", "bench_augment", "bench_temporal", "bench_imu")
+        # augmentation and temporal figures (CONFIGURATION.md, test_docs_tables_figures.py),
+        # the world's generation (PERFORMANCE.md).
+        own = ("bench_train_step", "bench_augment", "bench_temporal", "bench_imu", "bench_world")
         if prov is None or data.get("benchmark") in own:
             continue
         row = next(

@@ -17,12 +17,8 @@ from egofusion.report.docs_tables.results import (
     RESULTS,
     ROBUSTNESS_CSV,
     _arm_label,
-    _cells,
     _read_json,
-    _report_md,
-    _section,
     _summary_csv,
-    _table_lines,
     per_sequence,
     robustness_means,
 )
@@ -129,23 +125,6 @@ QUOTES: tuple[Quote, ...] = (
             _bench(AVX512_QUICK)(root)["details"]["engine"]["latency_full_engine_stages_ms"][
                 "model_ms"
             ]
-        ),
-    ),
-    Quote(
-        STUDIES_MD,
-        "t_rel 24.54 ± 23.48 % on 10 against 9.303 ± 0.3992 % on 09",
-        f"{RESULTS}/optimizer/report.md, per-sequence table of optimizer=adamw",
-        lambda root: "t_rel {} % on 10 against {} % on 09".format(
-            *(
-                next(
-                    _cells(line)[2]
-                    for line in _table_lines(
-                        _section(_report_md(root, "optimizer"), "optimizer=adamw (n=3)")
-                    )
-                    if _cells(line)[:2] == ["fusion", seq]
-                )
-                for seq in ("10", "09")
-            )
         ),
     ),
     Quote(

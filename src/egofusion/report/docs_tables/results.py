@@ -46,7 +46,7 @@ STUDIES: tuple[Study, ...] = (
     Study("temporal", "temporal"),
 )
 # The default configuration: which study folder holds it, as which arm.
-DEFAULT_ARM = ("batch_size", "12")
+DEFAULT_ARM = ("optimizer", "adamw")
 ROBUSTNESS = "robustness"
 
 
