@@ -1,0 +1,3 @@
+- data.modalities=[rgb,flow,depth,imu]
+- seed=2
+- threads=1
