@@ -1,0 +1,3 @@
+- data.modalities=[imu]
+- seed=1
+- threads=1

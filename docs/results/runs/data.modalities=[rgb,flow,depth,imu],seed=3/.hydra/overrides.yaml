@@ -1,0 +1,3 @@
+- data.modalities=[rgb,flow,depth,imu]
+- seed=3
+- threads=1
