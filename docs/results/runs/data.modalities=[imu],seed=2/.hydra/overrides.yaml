@@ -1,0 +1,3 @@
+- data.modalities=[imu]
+- seed=2
+- threads=1

@@ -1,0 +1,3 @@
+- data.modalities=[imu]
+- seed=3
+- threads=1
