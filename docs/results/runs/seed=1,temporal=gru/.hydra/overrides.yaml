@@ -1,0 +1,3 @@
+- temporal=gru
+- seed=1
+- threads=1

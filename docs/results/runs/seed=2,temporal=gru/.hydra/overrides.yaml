@@ -1,0 +1,3 @@
+- temporal=gru
+- seed=2
+- threads=1
