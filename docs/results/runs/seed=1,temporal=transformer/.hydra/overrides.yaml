@@ -1,0 +1,3 @@
+- temporal=transformer
+- seed=1
+- threads=1

@@ -1,0 +1,3 @@
+- temporal=gru
+- seed=3
+- threads=1
