@@ -1,0 +1,3 @@
+- temporal=transformer
+- seed=2
+- threads=1

@@ -1,0 +1,3 @@
+- temporal=transformer
+- seed=3
+- threads=1
