@@ -48,6 +48,7 @@ def results_at_a_glance(root: Path, page: Path) -> str:
                     f"{_arm_columns(frame)[0]}={arm}",
                     _mean_std(row, "rpe_trans", ".3f"),
                     _mean_std(row, "t_rel", ".1f"),
+                    _mean_std(row, "r_rel", ".1f"),
                     f"RPE at {share:.0%} of the mean-motion baseline "
                     f"({row['mean_motion_rpe_trans_mean']:.3f})".replace("%", " %"),
                     _link(page, RESULTS / folder / "report.md", folder),
@@ -73,6 +74,7 @@ def results_at_a_glance(root: Path, page: Path) -> str:
                 " / ".join(_arm_label(frame, r) for _, r in frame.iterrows()),
                 " / ".join(_mean_std(r, "rpe_trans", ".3f") for _, r in frame.iterrows()),
                 " / ".join(_mean_std(r, "t_rel", ".1f") for _, r in frame.iterrows()),
+                " / ".join(_mean_std(r, "r_rel", ".1f") for _, r in frame.iterrows()),
                 "; ".join(verdicts) or f"no difference established ({seeds} seeds per arm)",
                 _link(page, RESULTS / study.folder / "report.md", study.folder),
             ]
@@ -89,6 +91,8 @@ def results_at_a_glance(root: Path, page: Path) -> str:
                 f"worst of {len(means) - 1}: {worst.name}",
                 f"{_pm(worst, 'Δ RPE (m)', '.3f', '+')} (clean {clean['RPE (m) mean']:.3f})",
                 f"{_pm(worst, 'Δ t_rel (%)', '.1f', '+')} (clean {clean['t_rel (%) mean']:.1f})",
+                f"{_pm(worst, 'Δ r_rel (deg/100 m)', '.1f', '+')} "
+                f"(clean {clean['r_rel (deg/100 m) mean']:.1f})",
                 f"the largest mean change in test RPE among the degradations "
                 f"({int(worst['n'])} seeds of the default model)",
                 _link(page, RESULTS / ROBUSTNESS / "report.md", ROBUSTNESS),
@@ -96,8 +100,8 @@ def results_at_a_glance(root: Path, page: Path) -> str:
         )
         sources.append(ROBUSTNESS_CSV.as_posix())
         provenance.append((ROBUSTNESS, _report_provenance(root, ROBUSTNESS)))
-    header = ["study", "arm", "test RPE (m)", "t_rel (%)", "verdict (Welch over seeds)", "report"]
-    lines = _md_table(header, rows, "llrrll")
+    header = ["study", "arm", "test RPE (m)", "t_rel (%)", "r_rel (deg/100 m)"]
+    lines = _md_table([*header, "verdict (Welch over seeds)", "report"], rows, "llrrrll")
     lines += [
         "",
         f"*From {', '.join(f'`{s}`' for s in sources)} (`{COMMAND}`). "
