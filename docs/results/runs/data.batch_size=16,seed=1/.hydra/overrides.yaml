@@ -1,0 +1,3 @@
+- data.batch_size=16
+- seed=1
+- threads=1
