@@ -1,0 +1,3 @@
+- data.batch_size=16
+- seed=3
+- threads=1
