@@ -145,7 +145,7 @@ QUOTES: tuple[Quote, ...] = (
     ),
     Quote(
         EVALUATION,
-        "KISS-ICP reaches 0.09562 % t_rel and 0.01813 m RPE",
+        "KISS-ICP reaches 0.1223 % t_rel and 0.01887 m RPE",
         f"{RESULTS}/batch_size/report.md, kiss_icp mean row of data.batch_size=12",
         lambda root: "KISS-ICP reaches {:.4g} % t_rel and {:.4g} m RPE".format(
             per_sequence(root, "batch_size", "12")["kiss_icp"]["mean"]["t_rel"],
