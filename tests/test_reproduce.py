@@ -283,6 +283,7 @@ def test_a_killed_tiny_run_continues_to_the_uninterrupted_end(
 
 @pytest.mark.slow
 def test_reproduce_runs_then_reports_and_resumes(tiny_cache_dir, tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
     argv = [
         "optimizer",
         "--seeds",
