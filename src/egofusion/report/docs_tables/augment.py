@@ -10,20 +10,11 @@ from pathlib import Path
 from typing import Any
 
 from egofusion.report.docs_tables.formatting import _num
-from egofusion.report.docs_tables.results import BENCH, _BenchFile, _read_json
+from egofusion.report.docs_tables.results import BENCH, newest_bench_file
 
 # 1-minute load average at or above which a timing is said to come from a shared machine: the
 # bench runs one thread, so anything above one runnable process besides it competes for cores.
 LOADED = 1.0
-
-
-def _augment_file(root: Path) -> _BenchFile | None:
-    """The newest bench_augment JSON (by the date in its name, then its name)."""
-    files = sorted((root / BENCH).glob("augment_*.json"), key=lambda p: (p.stem[-10:], p.name))
-    if not files:
-        return None
-    rel = files[-1].relative_to(root)
-    return _BenchFile(rel, _read_json(root, rel))
 
 
 def _ranged(v: Mapping[str, float]) -> str:
@@ -71,7 +62,7 @@ def _load(host: Mapping[str, Any]) -> str:
 
 def augment_figures(root: Path, page: Path) -> str:
     """CONFIGURATION.md's "Flow: noise, not recomputation" and "Cost" bullets."""
-    f = _augment_file(root)
+    f = newest_bench_file(root, "augment")
     if f is None:
         return (
             f"*No `{BENCH.as_posix()}/augment_*.json` yet (`python benchmarks/bench_augment.py`).*"

@@ -230,6 +230,16 @@ class _BenchFile:
         return f"{_link(page, self.path)} ({self.commit}, {self.date})"
 
 
+def newest_bench_file(root: Path, name: str) -> _BenchFile | None:
+    """The newest ``docs/results/bench/<name>_*.json`` (by the date that ends its name, then
+    its name), or None where there is none."""
+    files = sorted((root / BENCH).glob(f"{name}_*.json"), key=lambda p: (p.stem[-10:], p.name))
+    if not files:
+        return None
+    rel = files[-1].relative_to(root)
+    return _BenchFile(rel, _read_json(root, rel))
+
+
 def _bench_files(root: Path) -> list[_BenchFile]:
     return [
         _BenchFile(p.relative_to(root), _read_json(root, p.relative_to(root)))

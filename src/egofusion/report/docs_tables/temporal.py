@@ -10,18 +10,9 @@ from typing import Any
 
 from egofusion.report.docs_tables.augment import _load
 from egofusion.report.docs_tables.formatting import _num
-from egofusion.report.docs_tables.results import BENCH, _BenchFile, _read_json
+from egofusion.report.docs_tables.results import BENCH, _BenchFile, newest_bench_file
 
 _KINDS = {"gru": "GRU", "transformer": "Transformer"}
-
-
-def _temporal_file(root: Path) -> _BenchFile | None:
-    """The newest bench_temporal JSON (by the date in its name, then its name)."""
-    files = sorted((root / BENCH).glob("temporal_*.json"), key=lambda p: (p.stem[-10:], p.name))
-    if not files:
-        return None
-    rel = files[-1].relative_to(root)
-    return _BenchFile(rel, _read_json(root, rel))
 
 
 def _ms(v: Mapping[str, Any], key: str) -> str:
@@ -42,7 +33,7 @@ def _command(f: _BenchFile) -> str:
 
 def temporal_cost(root: Path, page: Path) -> str:
     """CONFIGURATION.md's temporal "Cost" figures: steps, paired ratios, the layers alone."""
-    f = _temporal_file(root)
+    f = newest_bench_file(root, "temporal")
     if f is None:
         return (
             f"*No `{BENCH.as_posix()}/temporal_*.json` yet "

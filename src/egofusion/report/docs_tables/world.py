@@ -8,20 +8,12 @@ from pathlib import Path
 
 from egofusion.report.docs_tables.augment import _load
 from egofusion.report.docs_tables.formatting import _md_table, _num
-from egofusion.report.docs_tables.results import BENCH, _BenchFile, _read_json
-
-
-def _world_file(root: Path) -> _BenchFile | None:
-    files = sorted((root / BENCH).glob("world_*.json"), key=lambda p: (p.stem[-10:], p.name))
-    if not files:
-        return None
-    rel = files[-1].relative_to(root)
-    return _BenchFile(rel, _read_json(root, rel))
+from egofusion.report.docs_tables.results import BENCH, newest_bench_file
 
 
 def world_generation(root: Path, page: Path) -> str:
     """The per-frame stages, the renderer's steps and the variants' render ratios."""
-    f = _world_file(root)
+    f = newest_bench_file(root, "world")
     if f is None:
         return f"*No `{BENCH.as_posix()}/world_*.json` yet (`python benchmarks/bench_world.py`).*"
     d = f.data
