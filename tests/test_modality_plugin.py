@@ -62,12 +62,15 @@ def test_a_plugin_modality_trains_end_to_end(tiny_cache_dir, tmp_path, tiny_over
 
 
 def test_an_unknown_modality_names_the_plugin_setting(
-    tiny_cache_dir, tmp_path, tiny_overrides, run_train
+    tiny_cache_dir, tmp_path, tiny_overrides, compose, monkeypatch
 ):
-    proc = run_train(
-        [*tiny_overrides(tiny_cache_dir, tmp_path / "run"), "data.modalities=[toy_gray]"],
-        cwd=tmp_path,
-        expect_rc=None,
+    from egofusion.train import train
+
+    monkeypatch.chdir(tmp_path)
+    cfg = compose(
+        [o for o in tiny_overrides(tiny_cache_dir, tmp_path) if "hydra." not in o]
+        + ["data.modalities=[toy_gray]"],
+        output_dir=tmp_path,
     )
-    assert proc.returncode != 0
-    assert "data.modality_plugins" in proc.stdout + proc.stderr
+    with pytest.raises(Exception, match="data.modality_plugins"):
+        train(cfg)

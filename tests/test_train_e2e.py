@@ -74,22 +74,22 @@ def test_run_records_its_provenance(tiny_run, tiny_world):
 
 
 def test_summary_json_with_test_ckpt_last_describes_the_last_epoch(
-    tiny_cache_dir, tmp_path, tiny_overrides, run_train
+    tiny_cache_dir, tmp_path, tiny_overrides, compose, monkeypatch
 ):
     """With evaluation.test_ckpt=last the test uses the last epoch's weights: summary.json
     names that epoch and holds its validation figures (as last.ckpt's history records them)."""
     import torch
 
-    run_dir = tmp_path / "last"
-    run_train(
-        [
-            *tiny_overrides(tiny_cache_dir, run_dir),
-            "evaluation.test_ckpt=last",
-            "encoder=test_tiny",
-            "evaluation.baselines=[mean_motion]",
-        ],
-        cwd=tmp_path,
+    from egofusion.train import train
+
+    monkeypatch.chdir(tmp_path)  # outputs/latest.txt
+    run_dir = tmp_path
+    cfg = compose(
+        [o for o in tiny_overrides(tiny_cache_dir, run_dir) if "hydra." not in o]
+        + ["evaluation.test_ckpt=last", "encoder=test_tiny", "evaluation.baselines=[mean_motion]"],
+        output_dir=run_dir,
     )
+    train(cfg)
     summary = json.loads((run_dir / "summary.json").read_text())
     last = torch.load(run_dir / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=False)
     final = last["egofusion"]["val_history"][-1]
@@ -160,23 +160,23 @@ def test_same_seed_deterministic_mode_gives_identical_metrics(
     assert results[0] == results[1]
 
 
-def test_nan_loss_stops_with_a_clear_message(tiny_cache_dir, tmp_path, tiny_overrides, run_train):
-    run_dir = tmp_path / "nan"
-    proc = run_train([*tiny_overrides(tiny_cache_dir, run_dir), "loss.w_tr=nan"], cwd=tmp_path)
-    log = (run_dir / "train.log").read_text() + proc.stderr
-    assert "Stopped: train loss became nan" in log
-    assert not (run_dir / "metrics.json").exists()
-
-
-def test_main_returns_inf_for_a_non_finite_loss(tiny_cache_dir, tmp_path, tiny_overrides, compose):
+def test_a_non_finite_loss_stops_with_a_clear_message_and_returns_inf(
+    tiny_cache_dir, tmp_path, tiny_overrides, compose, caplog, monkeypatch
+):
+    """In process (the app's own code path, without a second interpreter's imports): the run
+    stops at the first NaN loss, says so, returns +inf for sweepers and writes no metrics."""
     from egofusion.train import train
 
+    monkeypatch.chdir(tmp_path)
     cfg = compose(
         [o for o in tiny_overrides(tiny_cache_dir, tmp_path) if "hydra." not in o]
         + ["loss.w_tr=nan", "encoder=test_tiny"],
         output_dir=tmp_path,
     )
-    assert train(cfg) == float("inf")
+    with caplog.at_level("ERROR", logger="egofusion.train"):
+        assert train(cfg) == float("inf")
+    assert "Stopped: train loss became nan" in caplog.text
+    assert not (tmp_path / "metrics.json").exists()
 
 
 @pytest.mark.slow  # among the longest of the default tier (--durations)
@@ -291,20 +291,23 @@ def test_a_model_trained_briefly_beats_mean_motion_on_its_training_frames(tiny_c
     assert np.isfinite(model_err) and model_err < 0.5 * mean_err, (model_err, mean_err)
 
 
-def test_bf16_mixed_trains_on_cpu(tiny_cache_dir, tmp_path, tiny_overrides, run_train):
-    run_dir = tmp_path / "bf16"
-    run_train(
-        [
-            *tiny_overrides(tiny_cache_dir, run_dir),
+def test_bf16_mixed_trains_on_cpu(tiny_cache_dir, tmp_path, tiny_overrides, compose, monkeypatch):
+    from egofusion.train import train
+
+    monkeypatch.chdir(tmp_path)  # outputs/latest.txt
+    cfg = compose(
+        [o for o in tiny_overrides(tiny_cache_dir, tmp_path) if "hydra." not in o]
+        + [
             "trainer.precision=bf16-mixed",
             "encoder=test_tiny",
             "trainer.max_epochs=1",
             "evaluation.baselines=[mean_motion]",
         ],
-        cwd=tmp_path,
+        output_dir=tmp_path,
     )
-    summary = json.loads((run_dir / "summary.json").read_text())
-    assert summary["value"] > 0 and summary["value"] < float("inf")
+    value = train(cfg)
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert 0 < summary["value"] == value < float("inf")
 
 
 def test_precision_auto_picks_bf16_only_with_native_support(monkeypatch):
