@@ -94,3 +94,59 @@ def test_main_job_stages_refuse_a_run_that_built_no_cache(tmp_path):
     log.write_text(_line(0, "GPU available: False, used: False") + "\n")
     with pytest.raises(SystemExit, match="cache build, fit end"):
         stages(log, end=10)
+
+
+def test_epoch_model_adds_the_parts_of_one_epoch():
+    epoch_model = _script("bench_epoch").epoch_model
+    child = {
+        "train_batches_per_epoch": 60,
+        "val_batches_per_epoch": 10,
+        # fit: 500 ms a batch over 10 batches, 1,000 ms of it the epoch-end checkpoint writes
+        "ms_per_batch": {
+            "loader": {"ms": 20.0},
+            "step": {"ms": 350.0},
+            "fit": {"ms": 500.0},
+            "validation": {"ms": 100.0},
+        },
+        "checkpoints_ms": {"ms": 1000.0},
+    }
+    e = epoch_model(child, steps=10)
+    assert e["epoch_s"] == pytest.approx(60 * 0.4 + 1.0 + 10 * 0.1)
+    assert e["parts_s"] == {
+        "model_steps": 21.0,
+        "loader": 1.2,
+        "lightning_and_callbacks": 1.8,
+        "checkpoint_writes": 1.0,
+        "validation": 1.0,
+    }
+    assert sum(e["parts_s"].values()) == pytest.approx(e["epoch_s"])
+
+
+@pytest.mark.slow
+def test_bench_epoch_runs_on_the_tiny_world(tmp_path):
+    import subprocess
+    import sys
+
+    out = tmp_path / "epoch.json"
+    subprocess.run(
+        [
+            sys.executable,
+            str(REPO / "benchmarks" / "bench_epoch.py"),
+            "--threads=1",
+            "--steps=2",
+            "--repeats=1",
+            f"--out={out}",
+            "data.preset=tiny",
+            f"data.cache_dir={tmp_path / 'cache'}",
+            "encoder=test_tiny",
+            "data.batch_size=4",
+        ],
+        check=True,
+        cwd=tmp_path,
+    )
+    result = json.loads(out.read_text())
+    child = result["by_threads"]["1"]
+    assert child["threads"] == 1 and child["step_speedup_over_one_thread"] == 1.0
+    assert set(child["ms_per_batch"]) == {"loader", "step", "fit", "validation"}
+    assert child["epoch"]["epoch_s"] > 0
+    assert {"commit", "machine"} <= set(result["provenance"])
