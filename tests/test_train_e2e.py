@@ -112,18 +112,24 @@ def test_best_checkpoint_is_weights_only_and_last_is_full(tiny_run):
 
 
 def test_resume_continues_epochs_optimizer_and_scheduler(
-    tiny_run, tiny_cache_dir, tmp_path, tiny_overrides, run_train
+    tiny_run, tiny_cache_dir, tmp_path, tiny_overrides, compose, monkeypatch
 ):
     import torch
+
+    from egofusion.train import train
 
     first = torch.load(
         tiny_run / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=False
     )
+    monkeypatch.chdir(tmp_path)  # outputs/latest.txt
     run_dir = tmp_path / "resumed"
+    run_dir.mkdir()
     overrides = tiny_overrides(tiny_cache_dir, run_dir)
-    overrides = [o for o in overrides if not o.startswith("trainer.max_epochs")]
+    overrides = [o for o in overrides if not o.startswith(("trainer.max_epochs", "hydra."))]
     ckpt_path = tiny_run / "checkpoints" / "last.ckpt"
-    run_train([*overrides, "trainer.max_epochs=3", f"ckpt_path={ckpt_path}"], cwd=tmp_path)
+    train(
+        compose([*overrides, "trainer.max_epochs=3", f"ckpt_path={ckpt_path}"], output_dir=run_dir)
+    )
     resumed = torch.load(
         run_dir / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=False
     )
