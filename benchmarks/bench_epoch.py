@@ -19,6 +19,10 @@ and validation batches, and times these arms, interleaved repetition by repetiti
   writes, validation off: what a step of the main job costs, less validation;
 - ``validation``: ``--steps`` validation batches: forward, loss, the module's validation
   metrics (its ``self.log`` calls left out: they need a running loop);
+- the options, each ``fit`` with one suspect removed: ``fit_no_progress_bar`` (no progress bar),
+  ``fit_cv2_one_thread`` (OpenCV's pool at one thread while it runs: the loader's augmentation
+  calls OpenCV between the model's parallel regions), ``fit_prefetched`` (the drawn batches
+  instead of the loader); each with its speed-up over ``fit``, paired per repetition;
 - ``checkpoints``: the writes of one epoch end, ``last.ckpt`` (the full state) and ``best.ckpt``
   (weights only), atomic and fsynced as the run writes them.
 
@@ -42,20 +46,21 @@ import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
-ARMS = ("loader", "step", "fit", "validation", "checkpoints")
 
 
 def _child(threads: int, steps: int, repeats: int, overrides: list[str]) -> dict:
     """In a fresh interpreter: every arm at ``threads`` threads; medians and per-repeat ms."""
+    import cv2
     import torch
     from hydra import compose, initialize_config_dir
     from hydra.core.global_hydra import GlobalHydra
     from hydra.core.hydra_config import HydraConfig
+    from lightning.pytorch.callbacks import ProgressBar
     from omegaconf import open_dict
 
     from egofusion import pipeline
-    from egofusion.bench.models import optimizer_factory
-    from egofusion.bench.stats import spread
+    from egofusion.bench.models import batch_loader, optimizer_factory
+    from egofusion.bench.stats import paired_ratios, spread
     from egofusion.bench.timing import interleaved_ms
     from egofusion.config_path import CONFIG_DIR
     from egofusion.training.module import pose_errors
@@ -103,19 +108,37 @@ def _child(threads: int, steps: int, repeats: int, overrides: list[str]) -> dict
             module._losses(module(batch), batch["target"])["loss"].backward()
             optimizer.step()
 
-    def fit_arm():
-        trainer = pipeline.build_trainer(
-            cfg,
-            work,
-            pipeline.build_callbacks(cfg),
-            pipeline.build_logger(cfg),
-            max_epochs=1,
-            limit_train_batches=steps,
-            limit_val_batches=0,
-            enable_model_summary=False,
-        )
-        trainer.fit(module, datamodule=datamodule)
-        fit_arm.trainer = trainer
+    def fit_arm(progress_bar: bool = True, cv2_threads: int | None = None, prefetched=False):
+        """One epoch of ``steps`` batches through the pipeline's trainer (validation off)."""
+
+        def arm():
+            before = cv2.getNumThreads()
+            if cv2_threads is not None:
+                cv2.setNumThreads(cv2_threads)
+            try:
+                callbacks = pipeline.build_callbacks(cfg)
+                if not progress_bar:
+                    callbacks = [c for c in callbacks if not isinstance(c, ProgressBar)]
+                trainer = pipeline.build_trainer(
+                    cfg,
+                    work,
+                    callbacks,
+                    pipeline.build_logger(cfg),
+                    max_epochs=1,
+                    limit_train_batches=steps,
+                    limit_val_batches=0,
+                    enable_model_summary=False,
+                    enable_progress_bar=progress_bar,
+                )
+                if prefetched:
+                    trainer.fit(module, train_dataloaders=batch_loader(train))
+                else:
+                    trainer.fit(module, datamodule=datamodule)
+            finally:
+                cv2.setNumThreads(before)
+            trainer_of["last"] = trainer
+
+        return arm
 
     def validation_arm():
         # validation_step's work without its self.log calls (those need a running loop).
@@ -131,15 +154,20 @@ def _child(threads: int, steps: int, repeats: int, overrides: list[str]) -> dict
         module.val_rpe_rot.reset()
 
     def checkpoints_arm():
-        trainer = fit_arm.trainer
+        trainer = trainer_of["last"]
         trainer.save_checkpoint(work / "last.ckpt")
         trainer.save_checkpoint(work / "best.ckpt", weights_only=True)
 
-    fit_arm()  # a trainer for the checkpoint arm before its warm-up
+    trainer_of: dict = {}
+    fit_arm()()  # a trainer for the checkpoint arm before its warm-up
     arms = {
         "loader": loader_arm,
         "step": step_arm,
-        "fit": fit_arm,
+        "fit": fit_arm(),
+        # the options: what the main job's fit costs without each suspect
+        "fit_no_progress_bar": fit_arm(progress_bar=False),
+        "fit_cv2_one_thread": fit_arm(cv2_threads=1),
+        "fit_prefetched": fit_arm(prefetched=True),
         "validation": validation_arm,
         "checkpoints": checkpoints_arm,
     }
@@ -150,13 +178,24 @@ def _child(threads: int, steps: int, repeats: int, overrides: list[str]) -> dict
         progress=lambda r: print(f"threads {threads}: repeat {r}/{repeats}", file=sys.stderr),
     )
     per_step = {k: [x / steps for x in v] for k, v in ms.items() if k != "checkpoints"}
+    options = {
+        k: {
+            **spread("ms", per_step[k]),
+            **spread("speedup_over_fit", paired_ratios(ms["fit"], ms[k])),
+        }
+        for k in ms
+        if k.startswith("fit_")
+    }
     return {
         "threads": torch.get_num_threads(),
         "train_batches_per_epoch": train_batches,
         "val_batches_per_epoch": val_batches,
         "batch_size": int(cfg.data.batch_size),
         "input_hw": list(train[0]["rgb"].shape[-2:]),
-        "ms_per_batch": {k: spread("ms", v) for k, v in per_step.items()},
+        "ms_per_batch": {
+            k: spread("ms", v) for k, v in per_step.items() if not k.startswith("fit_")
+        },
+        "fit_options": options,
         "checkpoints_ms": spread("ms", ms["checkpoints"]),
         "per_repeat_ms": {k: [round(x, 1) for x in v] for k, v in ms.items()},
     }
@@ -239,6 +278,11 @@ def main(argv: list[str] | None = None) -> int:
         e = child["epoch"]
         parts = ", ".join(f"{k} {v}" for k, v in e["parts_s"].items())
         print(f"{t} thread(s): epoch {e['epoch_s']} s ({parts})")
+        for k, v in child["fit_options"].items():
+            print(
+                f"    {k}: {v['ms']:.0f} ms a batch, x{v['speedup_over_fit']:.3f} "
+                f"[{v['speedup_over_fit_min']:.3f} .. {v['speedup_over_fit_max']:.3f}] over fit"
+            )
     publish(result, "epoch", REPO / "docs" / "results" / "bench", out=a.out, started=started)
     return 0
 

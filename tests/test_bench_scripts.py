@@ -148,5 +148,10 @@ def test_bench_epoch_runs_on_the_tiny_world(tmp_path):
     child = result["by_threads"]["1"]
     assert child["threads"] == 1 and child["step_speedup_over_one_thread"] == 1.0
     assert set(child["ms_per_batch"]) == {"loader", "step", "fit", "validation"}
+    assert set(child["fit_options"]) == {
+        "fit_no_progress_bar",
+        "fit_cv2_one_thread",
+        "fit_prefetched",
+    }
     assert child["epoch"]["epoch_s"] > 0
     assert {"commit", "machine"} <= set(result["provenance"])
