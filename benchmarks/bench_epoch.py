@@ -22,7 +22,7 @@ and validation batches, and times these arms, interleaved repetition by repetiti
 - the options, each ``fit`` with one suspect removed: ``fit_no_progress_bar`` (no progress bar),
   ``fit_cv2_one_thread`` (OpenCV's pool at one thread while it runs: the loader's augmentation
   calls OpenCV between the model's parallel regions), ``fit_prefetched`` (the drawn batches
-  instead of the loader); each with its speed-up over ``fit``, paired per repetition;
+  instead of the loader), ``fit_no_logger`` (no TensorBoard logger); each with its speed-up over ``fit``, paired per repetition;
 - ``checkpoints``: the writes of one epoch end, ``last.ckpt`` (the full state) and ``best.ckpt``
   (weights only), atomic and fsynced as the run writes them.
 
@@ -108,7 +108,7 @@ def _child(threads: int, steps: int, repeats: int, overrides: list[str]) -> dict
             module._losses(module(batch), batch["target"])["loss"].backward()
             optimizer.step()
 
-    def fit_arm(progress_bar: bool = True, cv2_threads: int | None = None, prefetched=False):
+    def fit_arm(progress_bar=True, cv2_threads: int | None = None, prefetched=False, logger=True):
         """One epoch of ``steps`` batches through the pipeline's trainer (validation off)."""
 
         def arm():
@@ -123,7 +123,7 @@ def _child(threads: int, steps: int, repeats: int, overrides: list[str]) -> dict
                     cfg,
                     work,
                     callbacks,
-                    pipeline.build_logger(cfg),
+                    pipeline.build_logger(cfg) if logger else False,
                     max_epochs=1,
                     limit_train_batches=steps,
                     limit_val_batches=0,
@@ -168,6 +168,7 @@ def _child(threads: int, steps: int, repeats: int, overrides: list[str]) -> dict
         "fit_no_progress_bar": fit_arm(progress_bar=False),
         "fit_cv2_one_thread": fit_arm(cv2_threads=1),
         "fit_prefetched": fit_arm(prefetched=True),
+        "fit_no_logger": fit_arm(logger=False),
         "validation": validation_arm,
         "checkpoints": checkpoints_arm,
     }

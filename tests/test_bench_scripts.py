@@ -152,6 +152,7 @@ def test_bench_epoch_runs_on_the_tiny_world(tmp_path):
         "fit_no_progress_bar",
         "fit_cv2_one_thread",
         "fit_prefetched",
+        "fit_no_logger",
     }
     assert child["epoch"]["epoch_s"] > 0
     assert {"commit", "machine"} <= set(result["provenance"])
