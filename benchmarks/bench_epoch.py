@@ -22,14 +22,15 @@ and validation batches, and times these arms, interleaved repetition by repetiti
 - the options, each ``fit`` with one suspect removed: ``fit_no_progress_bar`` (no progress bar),
   ``fit_cv2_one_thread`` (OpenCV's pool at one thread while it runs: the loader's augmentation
   calls OpenCV between the model's parallel regions), ``fit_prefetched`` (the drawn batches
-  instead of the loader), ``fit_no_logger`` (no TensorBoard logger); each with its speed-up over ``fit``, paired per repetition;
+  instead of the loader), ``fit_no_logger`` (no TensorBoard logger); each with its speed-up
+  over ``fit``, paired per repetition;
 - ``checkpoints``: the writes of one epoch end, ``last.ckpt`` (the full state) and ``best.ckpt``
   (weights only), atomic and fsynced as the run writes them.
 
 From the medians, the epoch the main job runs: ``train_batches x fit / steps + val_batches x
 validation / steps`` (``fit`` holds its own epoch-end writes once per ``--steps`` steps), next
-to the parts: model steps, loader, Lightning and callbacks, validation. ``step_speedup`` is the
-plain step's speed-up at each thread count over one thread. The CPU (model and flags) and the
+to the parts: model steps, loader, Lightning and callbacks, validation.
+``step_speedup_over_one_thread`` is the plain step's speed-up at each thread count. The CPU (model and flags) and the
 1-minute load at the start and the end are in the JSON's host block; the machine should be
 otherwise idle. Writes ``docs/results/bench/epoch_<cpu>_<date>.json`` (``--out`` elsewhere).
 """
