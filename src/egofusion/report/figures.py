@@ -51,26 +51,27 @@ def _predictions(records: Path, sequence: str, runs: Sequence[str]) -> dict[str,
     return preds
 
 
+def _sequence_figure(plot, title: str, records, world, out, sequence, runs) -> Path:
+    """``plot(gt, preds, out, title=...)`` of one sequence: its ground truth and each record."""
+    gt = read_poses(world / "poses" / f"{sequence}.txt")
+    plot(gt, _predictions(records, sequence, runs), out, title=title.format(sequence))
+    return out
+
+
 def trajectory_figure(
     records: Path, world: Path, out: Path, sequence: str = "09", runs: Sequence[str] = RUNS
 ) -> Path:
     """Ground truth and each record's integrated prediction of ``sequence``; writes ``out``."""
-    gt = read_poses(world / "poses" / f"{sequence}.txt")
-    preds = _predictions(records, sequence, runs)
-    plot_trajectories(gt, preds, out, title=f"Sequence {sequence}, the default configuration")
-    return out
+    title = "Sequence {}, the default configuration"
+    return _sequence_figure(plot_trajectories, title, records, world, out, sequence, runs)
 
 
 def rpe_figure(
     records: Path, world: Path, out: Path, sequence: str = "10", runs: Sequence[str] = RUNS
 ) -> Path:
     """Each record's per-frame RPE of ``sequence`` with the ground-truth velocities."""
-    gt = read_poses(world / "poses" / f"{sequence}.txt")
-    preds = _predictions(records, sequence, runs)
-    plot_rpe_over_time(
-        gt, preds, out, title=f"Sequence {sequence}: RPE per frame, the default configuration"
-    )
-    return out
+    title = "Sequence {}: RPE per frame, the default configuration"
+    return _sequence_figure(plot_rpe_over_time, title, records, world, out, sequence, runs)
 
 
 def boxplot_figure(
