@@ -1,0 +1,3 @@
+- fusion=deepvo
+- seed=1
+- threads=1

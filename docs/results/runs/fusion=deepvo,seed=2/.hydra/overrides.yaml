@@ -1,0 +1,3 @@
+- fusion=deepvo
+- seed=2
+- threads=1
