@@ -1,0 +1,3 @@
+- fusion=deepvo
+- seed=3
+- threads=1
