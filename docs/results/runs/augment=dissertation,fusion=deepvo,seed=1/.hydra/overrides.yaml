@@ -1,0 +1,4 @@
+- fusion=deepvo
+- augment=dissertation
+- seed=1
+- threads=1
