@@ -4,7 +4,9 @@
         [hydra overrides ...]
 
 Each thread count runs in a child process of its own (torch's intra-op pool is sized once per
-process; ``threads=N`` as ``python train.py threads=N`` sets it, OpenCV included). The child
+process; ``threads=N`` as ``python train.py threads=N`` sets it, OpenCV included, and with it
+``branch_threads`` as train.py resolves it: pass ``branch_threads=false`` to time the encoders
+one after the other). The child
 composes the default config (plus the overrides), builds the data module on the synthetic world
 in the cache (generated first if absent) and the LightningModule, takes ``--steps`` training
 and validation batches, and times these arms, interleaved repetition by repetition
@@ -83,6 +85,7 @@ def _child(threads: int, steps: int, repeats: int, overrides: list[str]) -> dict
     datamodule.prepare_data()
     datamodule.setup("fit")
     module = pipeline.build_module(cfg)
+    pipeline.configure_branch_threads(cfg, module.model)  # as train.py does
     train_batches = len(datamodule.train_dataloader())
     val_batches = len(datamodule.val_dataloader())
 
@@ -189,7 +192,9 @@ def _child(threads: int, steps: int, repeats: int, overrides: list[str]) -> dict
         if k.startswith("fit_")
     }
     return {
-        "threads": torch.get_num_threads(),
+        "threads": threads,
+        "torch_threads": torch.get_num_threads(),
+        "branch_threads": bool(getattr(module.model, "branch_threads", False)),
         "train_batches_per_epoch": train_batches,
         "val_batches_per_epoch": val_batches,
         "batch_size": int(cfg.data.batch_size),

@@ -42,6 +42,10 @@ save_last: auto
 # Threads per job for torch and OpenCV: auto = cores / jobs running at once (the launcher's
 # n_jobs), unless OMP_NUM_THREADS is set; or an integer.
 threads: auto
+# Encoder branches side by side, one thread each (models/parallel.py): auto = on for an
+# intermediate-fusion network with as many threads as encoders, trained on the CPU in one
+# process in float32 (docs/PERFORMANCE.md#branch-threads) | true | false.
+branch_threads: auto
 
 # Weight of each late-fusion branch's own loss, added as an auxiliary term (0 = off).
 aux_loss_weight: 0.1

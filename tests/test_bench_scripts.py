@@ -146,7 +146,8 @@ def test_bench_epoch_runs_on_the_tiny_world(tmp_path):
     )
     result = json.loads(out.read_text())
     child = result["by_threads"]["1"]
-    assert child["threads"] == 1 and child["step_speedup_over_one_thread"] == 1.0
+    assert child["threads"] == child["torch_threads"] == 1 and not child["branch_threads"]
+    assert child["step_speedup_over_one_thread"] == 1.0
     assert set(child["ms_per_batch"]) == {"loader", "step", "fit", "validation"}
     assert set(child["fit_options"]) == {
         "fit_no_progress_bar",

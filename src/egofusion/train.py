@@ -38,6 +38,7 @@ def train(cfg: DictConfig) -> float:
         OmegaConf.save(cfg, run_dir / "config_resolved.yaml", resolve=True)
     datamodule = pipeline.build_datamodule(cfg)
     module = pipeline.build_module(cfg)
+    pipeline.configure_branch_threads(cfg, module.model)
     ckpt_path = pipeline.resolve_checkpoint(cfg, run_dir)
     pruning = make_pruning_callback(monitor=str(cfg.optimized_metric))
     # The carrier brings the validation history back from a spawned rank 0 (ddp_spawn).

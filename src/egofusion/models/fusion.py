@@ -37,6 +37,7 @@ import torch
 from torch import Tensor, nn
 
 from egofusion.models.encoders import Encoder, build_encoder
+from egofusion.models.parallel import branch_features
 
 __all__ = [
     "MODALITIES",
@@ -364,6 +365,10 @@ class IntermediateFusion(FusionStage):
             as ``"bilstm"``; None: each declaration's (``cnn1d`` for imu).
     """
 
+    #: The encoders side by side in threads of their own (models/parallel.py); the pipeline
+    #: sets it from the config's ``branch_threads``.
+    branch_threads: bool = False
+
     def __init__(
         self,
         modalities: Sequence[str],
@@ -383,11 +388,13 @@ class IntermediateFusion(FusionStage):
 
     def features(self, batch: Mapping[str, Tensor]) -> Tensor:
         owner = type(self).__name__
-        features = [
-            enc(gather_modalities(batch, self.branch_modalities[name], owner))  # (B, F_k)
-            for name, enc in self.encoders.items()
-        ]
-        return torch.cat(features, dim=1)  # (B, F)
+        inputs = [gather_modalities(batch, self.branch_modalities[n], owner) for n in self.encoders]
+        if self.branch_threads and len(inputs) > 1:
+            # models/parallel.py: the encoders side by side, forward and backward
+            features = branch_features(list(self.encoders.values()), inputs)
+        else:
+            features = [enc(x) for enc, x in zip(self.encoders.values(), inputs, strict=True)]
+        return torch.cat(features, dim=1)  # (B, F), each (B, F_k)
 
     def forward(self, batch: Mapping[str, Tensor]) -> PoseOutput:
         fused = self.features(batch)

@@ -45,6 +45,7 @@ from egofusion.pipeline.robustness import robustness
 from egofusion.pipeline.runtime import (  # the two private names: tests/test_console.py
     _drop_tips,  # noqa: F401
     _warning_as_log_line,  # noqa: F401
+    configure_branch_threads,
     configure_runtime,
     is_multirun,
     quiet_lightning,
@@ -73,6 +74,7 @@ __all__ = [
     "build_module",
     "build_network",
     "build_trainer",
+    "configure_branch_threads",
     "configure_runtime",
     "find_last_checkpoint",
     "is_multirun",

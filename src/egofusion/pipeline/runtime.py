@@ -130,6 +130,62 @@ def configure_runtime(cfg: DictConfig) -> None:
     pl.seed_everything(int(cfg.seed), workers=True, verbose=False)
 
 
+def resolve_branch_threads(cfg: DictConfig, network, threads: int) -> tuple[int, str]:
+    """``branch_threads``: how many encoder branches run side by side (0: none), and why not.
+
+    ``auto`` (the default) turns them on for an intermediate-fusion network with at least two
+    encoders and at least as many threads as encoders, trained on the CPU in one process in
+    float32 and without ``trainer.deterministic``; ``true`` asks for them (a warning names what
+    stands in the way), ``false`` keeps one branch after the other (models/parallel.py)."""
+    from egofusion.models.fusion import IntermediateFusion
+
+    value = cfg.get("branch_threads", "auto")
+    if value in (False, None, "false"):
+        return 0, "branch_threads=false"
+    if value not in (True, "true", "auto"):
+        raise ValueError(f"branch_threads={value!r}: expected auto, true or false")
+    trainer = cfg.get("trainer") or {}
+    branches = len(network.encoders) if isinstance(network, IntermediateFusion) else 0
+    why = ""
+    if branches < 2:
+        why = "the network has no two encoder branches (intermediate fusion)"
+    elif str(trainer.get("accelerator", "cpu")) != "cpu":
+        why = f"trainer.accelerator={trainer.get('accelerator')} (branch threads are for the CPU)"
+    elif str(trainer.get("devices", 1)) != "1":
+        why = f"trainer.devices={trainer.get('devices')} (one process only)"
+    elif str(trainer.get("precision", "32-true")) not in ("32-true", "32", "auto"):
+        why = f"trainer.precision={trainer.get('precision')} (autocast stays in its own thread)"
+    elif trainer.get("deterministic"):
+        why = "trainer.deterministic=true"
+    elif threads < branches:
+        why = f"{threads} thread(s) for {branches} branches"
+    if why:
+        if value in (True, "true"):
+            log.warning("branch_threads=true, but off: %s", why)
+        return 0, why
+    return branches, ""
+
+
+def configure_branch_threads(cfg: DictConfig, network) -> None:
+    """Run the network's encoders side by side where ``branch_threads`` allows it, each at
+    threads / branches torch threads."""
+    import torch
+
+    threads = torch.get_num_threads()
+    branches, _ = resolve_branch_threads(cfg, network, threads)
+    if not branches:
+        return
+    network.branch_threads = True
+    torch.set_num_threads(max(1, threads // branches))
+    log.info(
+        "Branch threads: %d encoders side by side, %d torch thread(s) each "
+        "(`branch_threads=false`: one after the other at %d threads)",
+        branches,
+        torch.get_num_threads(),
+        threads,
+    )
+
+
 def validate_config(cfg: DictConfig) -> None:
     """Check the values that would otherwise fail deep inside Lightning; one line each."""
     try:
