@@ -101,11 +101,15 @@ def test_true_says_why_branch_threads_stay_off(caplog):
 
 
 def test_configure_splits_the_threads_between_the_branches():
-    before = torch.get_num_threads()
+    import cv2
+
+    before = torch.get_num_threads(), cv2.getNumThreads()
     try:
         torch.set_num_threads(2)
+        cv2.setNumThreads(2)
         net = _network()
         configure_branch_threads(_cfg(), net)
-        assert net.branch_threads and torch.get_num_threads() == 1
+        assert net.branch_threads and torch.get_num_threads() == cv2.getNumThreads() == 1
     finally:
-        torch.set_num_threads(before)
+        torch.set_num_threads(before[0])
+        cv2.setNumThreads(before[1])

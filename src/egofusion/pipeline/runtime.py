@@ -167,8 +167,11 @@ def resolve_branch_threads(cfg: DictConfig, network, threads: int) -> tuple[int,
 
 
 def configure_branch_threads(cfg: DictConfig, network) -> None:
-    """Run the network's encoders side by side where ``branch_threads`` allows it, each at
-    threads / branches torch threads."""
+    """Run the network's encoders side by side where ``branch_threads`` allows it, torch and
+    OpenCV (the loader's) at threads / branches threads each: an OpenCV pool as wide as the
+    job competes with the branches for the cores (``benchmarks/bench_epoch.py``'s
+    ``fit_cv2_one_thread``)."""
+    import cv2
     import torch
 
     threads = torch.get_num_threads()
@@ -177,8 +180,9 @@ def configure_branch_threads(cfg: DictConfig, network) -> None:
         return
     network.branch_threads = True
     torch.set_num_threads(max(1, threads // branches))
+    cv2.setNumThreads(torch.get_num_threads())
     log.info(
-        "Branch threads: %d encoders side by side, %d torch thread(s) each "
+        "Branch threads: %d encoders side by side, %d torch and OpenCV thread(s) each "
         "(`branch_threads=false`: one after the other at %d threads)",
         branches,
         torch.get_num_threads(),
