@@ -156,3 +156,43 @@ def train_step_options(root: Path, page: Path) -> str:
     lines = _md_table(header, rows, "llrrl")
     lines += ["", f"*From `{BENCH.as_posix()}/train_step_*.json` (`{COMMAND}`).*"]
     return "\n".join(lines)
+
+
+def epoch_parts(root: Path, page: Path) -> str:
+    """PERFORMANCE.md's table of the main job's epoch by part (benchmarks/bench_epoch.py)."""
+    parts = ("model_steps", "loader", "lightning_and_callbacks", "checkpoint_writes", "validation")
+    rows = []
+    for f in _bench_files(root):
+        d = f.data
+        if d.get("benchmark") != "bench_epoch":
+            continue
+        for threads, child in d["by_threads"].items():
+            branch = child.get("branch_threads", False)
+            epoch = child["epoch"]
+            options = ", ".join(
+                f"{k.removeprefix('fit_')} x{_num(v['speedup_over_fit'])}"
+                for k, v in child.get("fit_options", {}).items()
+            )
+            rows.append(
+                [
+                    f"{threads} ({'branch threads' if branch else 'one branch after the other'})",
+                    _num(epoch["epoch_s"]),
+                    *(_num(epoch["parts_s"][p]) for p in parts),
+                    options,
+                    f.source(page),
+                ]
+            )
+    header = [
+        "threads",
+        "epoch (s)",
+        "model steps",
+        "loader",
+        "Lightning, callbacks",
+        "checkpoints",
+        "validation",
+        "fit without (speed-up)",
+        "source (commit, date)",
+    ]
+    lines = _md_table(header, rows, "lrrrrrrll")
+    lines += ["", f"*From `{BENCH.as_posix()}/epoch_*.json` (`{COMMAND}`).*"]
+    return "\n".join(lines)
