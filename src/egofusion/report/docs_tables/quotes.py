@@ -129,16 +129,16 @@ QUOTES: tuple[Quote, ...] = (
     ),
     Quote(
         STUDIES_MD,
-        "fusion is ahead by 66 % (09) / 64 % (10) in t_rel and 75 % (09) / 47 % (10) in r_rel "
-        "(65 % and 62 % on the mean of both sequences)",
+        "fusion is ahead by 46 % (09) / 78 % (10) in t_rel and 53 % (09) / 85 % (10) in r_rel "
+        "(66 % and 73 % on the mean of both sequences)",
         f"{RESULTS}/fusion_vs_deepvo/report.md, per-sequence tables",
         _ahead,
     ),
     Quote(
         STUDIES_MD,
-        "(0.3451 against 0.2634 m)",
+        "(0.2976 against 0.2693 m over",
         f"{RESULTS}/fusion_vs_deepvo/report.csv rpe_trans_mean, mean_motion_rpe_trans_mean",
-        lambda root: "({:.4g} against {:.4g} m)".format(
+        lambda root: "({:.4g} against {:.4g} m over".format(
             _csv_row("fusion_vs_deepvo", "deepvo")(root)["rpe_trans_mean"],
             _csv_row("fusion_vs_deepvo", "deepvo")(root)["mean_motion_rpe_trans_mean"],
         ),
