@@ -129,8 +129,15 @@ def test_bench_tables_name_cpu_commit_and_date():
         prov = data.get("provenance")
         # Files with a table of their own: the training-step options (PERFORMANCE.md), the
         # augmentation and temporal figures (CONFIGURATION.md, test_docs_tables_figures.py),
-        # the world's generation (PERFORMANCE.md).
-        own = ("bench_train_step", "bench_augment", "bench_temporal", "bench_imu", "bench_world")
+        # the world's generation and the epoch by part (PERFORMANCE.md).
+        own = (
+            "bench_train_step",
+            "bench_augment",
+            "bench_temporal",
+            "bench_imu",
+            "bench_world",
+            "bench_epoch",
+        )
         if prov is None or data.get("benchmark") in own:
             continue
         row = next(
@@ -143,6 +150,18 @@ def test_bench_tables_name_cpu_commit_and_date():
         (REPO / "docs/results/bench/quick_amd-epyc-avx2_2026-12-17.json").read_text()
     )
     assert f"{quick['lightning_over_plain']:.3f}" in text
+
+
+def test_epoch_table_has_a_row_per_thread_count_of_each_file_with_its_commit():
+    text = docs_tables.epoch_parts(REPO, docs_tables.PERFORMANCE)
+    for path in sorted((REPO / "docs/results/bench").glob("epoch_*.json")):
+        data = json.loads(path.read_text())
+        rows = [line for line in text.splitlines() if f"{path.name})" in line]
+        assert len(rows) == len(data["by_threads"])
+        prov = data["provenance"]
+        assert all(f"({prov['commit'][:7]}, {prov['end'][:10]})" in row for row in rows)
+        for threads, child in data["by_threads"].items():
+            assert any(f"| {child['epoch']['epoch_s']:.3g} |" in r for r in rows), threads
 
 
 def _run(run_dir: Path, arm: str, seed: int, rpe: float, provenance: dict) -> None:

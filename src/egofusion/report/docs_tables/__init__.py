@@ -43,7 +43,12 @@ from egofusion.report.docs_tables.pages import (
     REAL_KITTI,
     STUDIES_MD,
 )
-from egofusion.report.docs_tables.performance import BENCH_ROWS, bench_by_cpu, train_step_options
+from egofusion.report.docs_tables.performance import (
+    BENCH_ROWS,
+    bench_by_cpu,
+    epoch_parts,
+    train_step_options,
+)
 from egofusion.report.docs_tables.quotes import AMD_QUICK, AVX512_QUICK, QUOTES, Quote
 from egofusion.report.docs_tables.readme import fresh_clone, main_job_table, results_at_a_glance
 from egofusion.report.docs_tables.results import (
@@ -84,6 +89,7 @@ __all__ = [
     "Quote",
     "Study",
     "bench_by_cpu",
+    "epoch_parts",
     "check",
     "fresh_clone",
     "main",
