@@ -77,6 +77,8 @@ def test_auto_turns_branch_threads_on_only_where_they_apply():
         "one thread": (_cfg(), net, 1),
         "false": (_cfg(branch_threads=False), net, 2),
         "bf16": (_cfg(trainer={"precision": "bf16-mixed"}), net, 2),
+        "precision auto (bf16 where native)": (_cfg(trainer={"precision": "auto"}), net, 2),
+        "compile": (_cfg(compile=True), net, 2),
         "ddp": (_cfg(trainer={"devices": 2}), net, 2),
         "gpu": (_cfg(trainer={"accelerator": "gpu"}), net, 2),
         "deterministic": (_cfg(trainer={"deterministic": True}), net, 2),

@@ -135,7 +135,7 @@ def resolve_branch_threads(cfg: DictConfig, network, threads: int) -> tuple[int,
 
     ``auto`` (the default) turns them on for an intermediate-fusion network with at least two
     encoders and at least as many threads as encoders, trained on the CPU in one process in
-    float32 and without ``trainer.deterministic``; ``true`` asks for them (a warning names what
+    float32 (``32-true``), without ``trainer.deterministic`` and ``compile``; ``true`` asks for them (a warning names what
     stands in the way), ``false`` keeps one branch after the other (models/parallel.py)."""
     from egofusion.models.fusion import IntermediateFusion
 
@@ -153,10 +153,13 @@ def resolve_branch_threads(cfg: DictConfig, network, threads: int) -> tuple[int,
         why = f"trainer.accelerator={trainer.get('accelerator')} (branch threads are for the CPU)"
     elif str(trainer.get("devices", 1)) != "1":
         why = f"trainer.devices={trainer.get('devices')} (one process only)"
-    elif str(trainer.get("precision", "32-true")) not in ("32-true", "32", "auto"):
+    elif str(trainer.get("precision", "32-true")) not in ("32-true", "32"):
+        # auto may become bf16-mixed (pipeline.builders.resolve_precision)
         why = f"trainer.precision={trainer.get('precision')} (autocast stays in its own thread)"
     elif trainer.get("deterministic"):
         why = "trainer.deterministic=true"
+    elif cfg.get("compile"):
+        why = "compile=true (torch.compile traces one thread)"
     elif threads < branches:
         why = f"{threads} thread(s) for {branches} branches"
     if why:
