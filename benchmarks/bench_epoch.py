@@ -4,13 +4,12 @@
         [hydra overrides ...]
 
 Each thread count runs in a child process of its own (torch's intra-op pool is sized once per
-process; ``threads=N`` as ``python train.py threads=N`` sets it, OpenCV included, and with it
-``branch_threads`` as train.py resolves it: pass ``branch_threads=false`` to time the encoders
-one after the other). The child
-composes the default config (plus the overrides), builds the data module on the synthetic world
-in the cache (generated first if absent) and the LightningModule, takes ``--steps`` training
-and validation batches, and times these arms, interleaved repetition by repetition
-(``egofusion.bench.timing``):
+process). ``threads=N`` sets torch's and OpenCV's threads as ``python train.py threads=N``
+does, and ``branch_threads`` is resolved as train.py resolves it (``branch_threads=false`` times
+the encoders one after the other). The child composes the default config (plus the
+overrides), builds the data module on the synthetic world in the cache (generated first if
+absent) and the LightningModule, takes ``--steps`` training and validation batches, and times
+these arms, interleaved repetition by repetition (``egofusion.bench.timing``):
 
 - ``loader``: ``--steps`` batches drawn from the training loader (``augment=strong``, the
   default ``num_workers``), no model;
@@ -21,20 +20,20 @@ and validation batches, and times these arms, interleaved repetition by repetiti
   writes, validation off: what a step of the main job costs, less validation;
 - ``validation``: ``--steps`` validation batches: forward, loss, the module's validation
   metrics (its ``self.log`` calls left out: they need a running loop);
-- the options, each ``fit`` with one suspect removed: ``fit_no_progress_bar`` (no progress bar),
-  ``fit_cv2_one_thread`` (OpenCV's pool at one thread while it runs: the loader's augmentation
-  calls OpenCV between the model's parallel regions), ``fit_prefetched`` (the drawn batches
-  instead of the loader), ``fit_no_logger`` (no TensorBoard logger); each with its speed-up
-  over ``fit``, paired per repetition;
+- the options, each ``fit`` with one suspect removed: ``fit_no_progress_bar`` (no progress
+  bar), ``fit_cv2_one_thread`` (OpenCV's pool at one thread while it runs), ``fit_prefetched``
+  (the drawn batches instead of the loader), ``fit_no_logger`` (no TensorBoard logger); each
+  with its speed-up over ``fit``, paired per repetition;
 - ``checkpoints``: the writes of one epoch end, ``last.ckpt`` (the full state) and ``best.ckpt``
   (weights only), atomic and fsynced as the run writes them.
 
 From the medians, the epoch the main job runs: ``train_batches x fit / steps + val_batches x
 validation / steps`` (``fit`` holds its own epoch-end writes once per ``--steps`` steps), next
 to the parts: model steps, loader, Lightning and callbacks, validation.
-``step_speedup_over_one_thread`` is the plain step's speed-up at each thread count. The CPU (model and flags) and the
-1-minute load at the start and the end are in the JSON's host block; the machine should be
-otherwise idle. Writes ``docs/results/bench/epoch_<cpu>_<date>.json`` (``--out`` elsewhere).
+``step_speedup_over_one_thread`` is the plain step's speed-up at each thread count. The CPU
+(model and flags) and the 1-minute load at the start and the end are in the JSON's host block;
+the machine should be otherwise idle. Writes ``docs/results/bench/epoch_<cpu>_<date>.json``
+(``--out`` elsewhere).
 """
 
 from __future__ import annotations
@@ -62,7 +61,7 @@ def _child(threads: int, steps: int, repeats: int, overrides: list[str]) -> dict
     from omegaconf import open_dict
 
     from egofusion import pipeline
-    from egofusion.bench.models import batch_loader, optimizer_factory
+    from egofusion.bench.models import batch_loader, optimizer_factory, train_step
     from egofusion.bench.stats import paired_ratios, spread
     from egofusion.bench.timing import interleaved_ms
     from egofusion.config_path import CONFIG_DIR
@@ -108,9 +107,7 @@ def _child(threads: int, steps: int, repeats: int, overrides: list[str]) -> dict
     def step_arm():
         module.train()
         for batch in train:
-            optimizer.zero_grad(set_to_none=True)
-            module._losses(module(batch), batch["target"])["loss"].backward()
-            optimizer.step()
+            train_step(module, module.loss, optimizer, batch)
 
     def fit_arm(progress_bar=True, cv2_threads: int | None = None, prefetched=False, logger=True):
         """One epoch of ``steps`` batches through the pipeline's trainer (validation off)."""

@@ -18,12 +18,11 @@ interleaved repetition by repetition so that load on the machine weighs on all a
   flushed to zero: a slow path on x86 when tiny gradients or weights appear);
 - ``no_mkldnn``: ``torch.backends.mkldnn`` off around the step (ATen's own convolutions instead
   of oneDNN's, which can win at the CPU preset's small spatial sizes);
-- ``branch_threads``: the two encoders (rgb | flow+depth) side by side, each in a Python thread
-  of its own with torch at one thread, forward and backward (autograd runs concurrent
-  ``backward`` calls of separate graphs in their calling threads); the head, its backward and
-  AdamW in the main thread. Inter-op instead of intra-op parallelism: where a two-thread
-  convolution at the CPU preset's small sizes barely beats one thread, two branches on two
-  cores can.
+- ``branch_threads``: the model's ``branch_threads`` (``models/parallel.py``, the config's
+  ``branch_threads``): the two encoders (rgb | flow+depth) side by side, each in a thread of its
+  own with torch at one thread, forward and backward; the head and AdamW in the main thread.
+  Inter-op instead of intra-op parallelism: where a two-thread convolution at the CPU preset's
+  small sizes barely beats one thread, two branches on two cores can.
 
 Reported per option: median step ms with range, the speed-up over ``eager`` (paired per
 repetition, median and range) and the speed-up's fraction of repetitions above 1. The CPU
@@ -86,27 +85,6 @@ def step_context(option: str):
     return contextlib.nullcontext()
 
 
-def branch_parallel_step(model, loss_fn, optimizer, batch, pool) -> None:
-    """``train_step`` with the encoders in ``pool``'s threads, forward and backward."""
-    import torch
-
-    from egofusion.models.fusion import gather_modalities
-
-    names = list(model.encoders)
-    optimizer.zero_grad(set_to_none=True)
-
-    def forward(name):
-        x = gather_modalities(batch, model.branch_modalities[name], "branch_threads")
-        return model.encoders[name](x)
-
-    feats = list(pool.map(forward, names))
-    leaves = [f.detach().requires_grad_() for f in feats]
-    pose = model.head(torch.cat(leaves, dim=1))
-    loss_fn(pose, batch["target"])["loss"].backward()  # the head's grads and the leaves'
-    list(pool.map(lambda i: feats[i].backward(leaves[i].grad), range(len(names))))
-    optimizer.step()
-
-
 def build(option: str, base, batch):
     import torch
 
@@ -118,6 +96,7 @@ def build(option: str, base, batch):
         model = model.to(memory_format=torch.channels_last)
         b = to_channels_last(batch)
     model.train()
+    model.branch_threads = option == "branch_threads"  # models/parallel.py, as the config's
     opt = optimizer_factory()(params=model.parameters())
     run_model = torch.compile(model) if option.startswith("compile") else model
     return run_model, opt, b
@@ -151,21 +130,12 @@ def main(argv: list[str] | None = None) -> int:
     batch = random_batch(bs, hw)
     loss_fn = pose_loss()
     runs, compile_s = {}, {}
-    from concurrent.futures import ThreadPoolExecutor
-
-    pool = ThreadPoolExecutor(max_workers=2, thread_name_prefix="branch")
-
-    def step_of(o: str):
-        if o == "branch_threads":
-            return lambda m, lf, op, b: branch_parallel_step(m, lf, op, b, pool)
-        return train_step
-
     for o in options:
         model, opt, b = build(o, base, batch)
         t0 = time.perf_counter()
         with step_context(o):
             for _ in range(2):  # warm-up; for compile, the compilation itself (fwd + bwd)
-                step_of(o)(model, loss_fn, opt, b)
+                train_step(model, loss_fn, opt, b)
         if o.startswith("compile"):
             compile_s[o] = round(time.perf_counter() - t0, 1)
             print(f"{o}: compiled and warmed up in {compile_s[o]} s", file=sys.stderr)
@@ -177,7 +147,7 @@ def main(argv: list[str] | None = None) -> int:
             with step_context(o):
                 t0 = time.perf_counter()
                 for _ in range(a.steps):
-                    step_of(o)(v["model"], loss_fn, v["opt"], v["batch"])
+                    train_step(v["model"], loss_fn, v["opt"], v["batch"])
                 v["ms"].append(1e3 * (time.perf_counter() - t0) / a.steps)
         print(f"repeat {r + 1}/{a.repeats} done", file=sys.stderr)
     base_ms = runs["eager"]["ms"]
