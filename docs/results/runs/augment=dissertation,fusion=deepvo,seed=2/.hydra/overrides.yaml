@@ -1,0 +1,4 @@
+- fusion=deepvo
+- augment=dissertation
+- seed=2
+- threads=1

@@ -1,0 +1,4 @@
+- fusion=deepvo
+- augment=dissertation
+- seed=3
+- threads=1
