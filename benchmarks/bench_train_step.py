@@ -105,9 +105,11 @@ def build(option: str, base, batch):
 def main(argv: list[str] | None = None) -> int:
     import torch
 
+    from egofusion.bench.gemm import machine_speed_gflops
     from egofusion.bench.models import build_model, pose_loss, random_batch, train_step
+    from egofusion.bench.report import write_json
     from egofusion.bench.stats import paired_ratios, spread
-    from egofusion.hardware import host_cpu
+    from egofusion.bench.suite import host_info
     from egofusion.provenance import provenance
 
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
@@ -123,7 +125,7 @@ def main(argv: list[str] | None = None) -> int:
         p.error(f"--options: choose from {', '.join(OPTIONS)}, eager included; got {unknown}")
     started = time.time()
     hw, bs = SIZES[a.size]
-    host = {**host_cpu(), "torch": torch.__version__, "threads": torch.get_num_threads()}
+    host = {**host_info(), "threads": torch.get_num_threads()}
     print(json.dumps({"host": host}), file=sys.stderr)
     torch.manual_seed(0)
     base = build_model("resnet18")
@@ -171,11 +173,11 @@ def main(argv: list[str] | None = None) -> int:
             "faster_in": f"{sum(b > m for m, b in zip(ms, base_ms, strict=True))}/{len(ms)}",
             "step_ms_per_repeat": [round(x, 1) for x in ms],
         }
+    host["gemm_fp32_gflops_end"] = machine_speed_gflops()
     result["provenance"] = provenance(started=started)
-    text = json.dumps(result, indent=1, default=float)
     if a.json:
-        a.json.write_text(text + "\n")
-    print(text)
+        write_json(a.json, result)
+    print(json.dumps(result, indent=1, default=float))
     print(
         "\n".join(
             f"{o:24s} {v['step_ms']:8.1f} ms  x{v['speedup_over_eager']:.3f} "

@@ -50,6 +50,8 @@ def test_publish_names_the_file_by_cpu_and_day_and_adds_provenance(tmp_path, cap
     assert path.name.endswith(f"_{written['provenance']['end'][:10]}.json")
     assert {"commit", "command", "machine"} <= set(written["provenance"])
     assert "loadavg_1min_end" in written["host"]
+    # the machine's speed at the start and the end, so files of other hours can be compared
+    assert written["host"]["gemm_fp32_gflops"] > 0 and written["host"]["gemm_fp32_gflops_end"] > 0
     assert f"wrote {path}" in capsys.readouterr().out
     assert publish(result, "toy", tmp_path, out=tmp_path / "x.json") == tmp_path / "x.json"
 

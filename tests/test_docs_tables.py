@@ -222,3 +222,14 @@ def test_a_study_written_by_egofusion_report_is_picked_up(copy: Path, tmp_path: 
     studies = (copy / "docs/STUDIES.md").read_text(encoding="utf-8")
     row = next(line for line in studies.splitlines() if line.startswith("| [augmentation]"))
     assert "| fedcba9 | Test CPU 9000, 4 cores |" in row and "| 6, 0.0 h |" in row
+
+
+def test_host_rows_show_load_and_machine_speed_at_start_and_end():
+    from egofusion.report.docs_tables.performance import _host_rows
+
+    host = {"loadavg_1min": 0.2, "loadavg_1min_end": 1.9, "torch_threads": 2,
+            "gemm_fp32_gflops": 176.8, "gemm_fp32_gflops_end": 135.0}  # fmt: skip
+    rows = _host_rows(host, "src")
+    assert [r[1] for r in rows] == ["0.200 / 1.90", "177 / 135"]
+    assert "2 torch threads" in rows[0][0] and "GEMM" in rows[1][0]
+    assert _host_rows({"loadavg_1min": 0.5}, "src")[0][1] == "0.500"  # older files: start only

@@ -23,7 +23,7 @@ from typing import Any
 from egofusion.bench.stats import median
 from egofusion.hardware import NATIVE_FLAGS, classify
 
-__all__ = ["GemmTimer", "PROBE_N", "int8_matmul", "measure_gemm_peak"]
+__all__ = ["GemmTimer", "PROBE_N", "int8_matmul", "machine_speed_gflops", "measure_gemm_peak"]
 
 
 class GemmTimer:
@@ -63,6 +63,19 @@ class GemmTimer:
             dt = time.perf_counter() - t0
             if dt >= seconds:
                 return calls * 2.0 * self.n**3 / dt / 1e9
+
+
+def machine_speed_gflops(n: int = 1024, rounds: int = 5, seconds: float = 0.1) -> float:
+    """Median float32 GFLOP/s of ``(n, n)`` products at this process's torch threads.
+
+    The machine's speed when a result file was made, in every bench file's host block
+    (``gemm_fp32_gflops`` at the start, ``gemm_fp32_gflops_end`` at the end; about a second
+    each). A shared or throttled machine runs at different speeds at different hours: two
+    files' timings compare only where their probes agree, or as ratios of them.
+    """
+    timer = GemmTimer(n, "fp32")
+    timer.fn()  # warm-up: oneDNN's primitive, the pages of a, b, out
+    return median(timer.gflops_over(seconds) for _ in range(rounds))
 
 
 PROBE_N = 256  # size at which the int8 candidates are raced before the real timing

@@ -32,20 +32,24 @@ def publish(
 ) -> Path:
     """Finish a benchmark script's ``result`` and write it.
 
-    Sets the host block's 1-minute load average at the end (``result["host"]``, from
-    ``suite.host_info`` at the start) and the provenance block (commit, command, machine,
+    Sets the host block's 1-minute load average and float32 GEMM speed at the end
+    (``result["host"]``, from ``suite.host_info`` at the start) and the provenance block (commit, command, machine,
     ``started`` to now), prints the load at the start and the end, then writes
     ``<folder>/<name>_<cpu>_<date>.json`` (or ``out``) atomically and prints its path."""
+    from egofusion.bench.gemm import machine_speed_gflops
     from egofusion.hardware import cpu_slug
     from egofusion.provenance import provenance
 
     host = result["host"]
     if hasattr(os, "getloadavg"):
         host["loadavg_1min_end"] = os.getloadavg()[0]
+    host["gemm_fp32_gflops_end"] = machine_speed_gflops()
     result["provenance"] = provenance(started=started)
     print(
         "1-minute load average at the start / end: "
-        f"{host.get('loadavg_1min')} / {host.get('loadavg_1min_end')}"
+        f"{host.get('loadavg_1min')} / {host.get('loadavg_1min_end')}; float32 GEMM "
+        f"{host.get('gemm_fp32_gflops', float('nan')):.0f} / {host['gemm_fp32_gflops_end']:.0f} "
+        "GFLOP/s"
     )
     day = result["provenance"]["end"][:10]
     path = write_json(out or Path(folder) / f"{name}_{cpu_slug(host)}_{day}.json", result)

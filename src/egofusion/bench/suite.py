@@ -21,7 +21,7 @@ from typing import Any
 from egofusion.bench.data import write_bench_sequence
 from egofusion.bench.engine import measure_engine_keys
 from egofusion.bench.flops import measure_flops
-from egofusion.bench.gemm import measure_gemm_peak
+from egofusion.bench.gemm import machine_speed_gflops, measure_gemm_peak
 from egofusion.bench.latency import measure_latency
 from egofusion.bench.lightning import measure_lightning_over_plain
 from egofusion.bench.loader import measure_loader
@@ -52,6 +52,8 @@ def host_info() -> dict[str, Any]:
         "omp_wait_policy_env": os.environ.get("OMP_WAIT_POLICY"),
         # Other processes on the machine: the 1-minute load average (2 cores: > 2 is contended).
         "loadavg_1min": os.getloadavg()[0] if hasattr(os, "getloadavg") else None,
+        # The machine's speed now (it varies by the hour on a shared host): see the function.
+        "gemm_fp32_gflops": machine_speed_gflops(),
         "python": platform.python_version(),
         "platform": platform.platform(),
         "torch": torch.__version__,
@@ -226,6 +228,7 @@ def run(
     result["provenance"] = provenance(started=started)
     if hasattr(os, "getloadavg"):
         result["host"]["loadavg_1min_end"] = os.getloadavg()[0]
+    result["host"]["gemm_fp32_gflops_end"] = machine_speed_gflops()
     return result
 
 

@@ -33,7 +33,14 @@ BENCH_ROWS: tuple[tuple[tuple[str, ...], str], ...] = (
     (("latency_ms_full_engine",), "ms"),
     (("engine_over_torch_fp32",), ""),
     (("engine_model_fraction_of_peak",), ""),
-    (("fps_full_engine", "fps_full_engine_over_stage_bound"), ""),
+    (
+        (
+            "fps_full_engine",
+            "fps_full_engine_over_stage_bound",
+            "fps_full_engine_over_compute_bound",
+        ),
+        "",
+    ),
     (("parallel_jobs_speedup",), ""),
     (("peak_rss_gib",), ""),
     (("cache_bytes_per_frame_full",), "B, 219x1152"),
@@ -68,13 +75,7 @@ def _bench_rows(f: _BenchFile, page: Path) -> list[list[str]]:
                 value += _engine_stages(d)
             target = " / ".join(_target(d, k) for k in present)
             rows.append([label, value, target, f.source(page)])
-        host = d.get("host") or {}
-        if host.get("loadavg_1min") is not None:
-            end = host.get("loadavg_1min_end")
-            load = _num(host["loadavg_1min"]) + (f" / {_num(end)}" if end is not None else "")
-            threads = host.get("torch_threads")
-            label = f"load average (1 min) at the start / end, {threads} torch threads"
-            rows.append([label, load, "-", f.source(page)])
+        rows += _host_rows(d.get("host") or {}, f.source(page))
     elif "stages_s" in d:  # the main-job timing
         stages = ", ".join(f"{k} {v:.1f}" for k, v in d["stages_s"].items())
         rows.append(
@@ -97,6 +98,22 @@ def _bench_rows(f: _BenchFile, page: Path) -> list[list[str]]:
                     f.source(page),
                 ]
             )
+    return rows
+
+
+def _host_rows(host: Mapping[str, Any], source: str) -> list[list[str]]:
+    """The machine while a file was made: load average and float32 GEMM speed, start / end."""
+    rows = []
+    for key, label in (
+        ("loadavg_1min", f"load average (1 min) at the start / end, {host.get('torch_threads')} "
+         "torch threads"),
+        ("gemm_fp32_gflops", "float32 GEMM at the start / end, GFLOP/s (n = 1024: the "
+         "machine's speed at the time)"),
+    ):  # fmt: skip
+        if host.get(key) is not None:
+            end = host.get(f"{key}_end")
+            value = _num(host[key]) + (f" / {_num(end)}" if end is not None else "")
+            rows.append([label, value, "-", source])
     return rows
 
 
