@@ -443,8 +443,11 @@ def measure_engine(
         for sfx in ("", "_min", "_max")
     }
     lat = _pipeline_latency(full, engine, rounds)
-    # Overlapped pipeline: the model and the flow each get the cores; also try one each.
-    fps_shared = _pipeline_fps(full, engine, 1 if quick else 3)
+    # Overlapped pipeline: the model and the flow each get the cores; also try one each. Three
+    # passes even when quick (a pass of 8 frames is 2 s here): one pass's 5 frame intervals
+    # gave over-stage-bound ratios from 0.77 to 0.98 on one machine within the hour.
+    fps_runs = 3
+    fps_shared = _pipeline_fps(full, engine, fps_runs)
     prev = cv2.getNumThreads()
     try:
         cv2.setNumThreads(1)
@@ -456,7 +459,7 @@ def measure_engine(
             precision="bf16" if precision == "bf16" else "fp32",
         )
         split_engine(full["feeds"])
-        fps_split = _pipeline_fps(full, split_engine, 1 if quick else 3)
+        fps_split = _pipeline_fps(full, split_engine, fps_runs)
     finally:
         cv2.setNumThreads(prev)
     best_fps, fps_config = (
