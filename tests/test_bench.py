@@ -216,7 +216,7 @@ def test_engine_stage_timing_reports_cpu_ms_and_both_bounds(tmp_path):
     assert set(lat["stages"]) == set(lat["stages_cpu"]) == stages
     for k in stages:  # CPU time is real and no more than the cores can give in that wall time
         assert 0 < lat["stages_cpu"][k] <= cores * lat["stages"][k] + 1.0, k
-    fps = engine._pipeline_fps(v, run, runs=1)
+    fps = engine.pipeline_fps(v, run, runs=1)
     assert fps["fps"] > 0
     out = {
         **engine._stage_bound(fps, lat["stages"]),

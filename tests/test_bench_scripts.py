@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import importlib.util
 import json
+import sys
 from datetime import datetime
 from pathlib import Path
 
@@ -159,3 +160,23 @@ def test_bench_epoch_runs_on_the_tiny_world(tmp_path):
     }
     assert child["epoch"]["epoch_s"] > 0
     assert {"commit", "machine"} <= set(result["provenance"])
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="per-thread nice is Linux's")
+def test_engine_overlap_nices_only_the_thread_that_draws_the_pairs():
+    import os
+    import threading
+
+    niced = _script("bench_engine_overlap")._niced
+    seen = {}
+
+    def draw():
+        seen["items"] = list(niced(5)(iter([1, 2])))
+        seen["nice"] = os.getpriority(os.PRIO_PROCESS, threading.get_native_id())
+
+    before = os.getpriority(os.PRIO_PROCESS, threading.get_native_id())
+    worker = threading.Thread(target=draw)
+    worker.start()
+    worker.join()
+    assert seen == {"items": [1, 2], "nice": before + 5}
+    assert os.getpriority(os.PRIO_PROCESS, threading.get_native_id()) == before

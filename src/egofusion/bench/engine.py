@@ -42,7 +42,14 @@ import numpy as np
 from egofusion.bench.stats import spread
 from egofusion.export.accuracy import CANDIDATES, torch_engine, verdict
 
-__all__ = ["ENGINE_KEYS", "measure_engine", "measure_engine_keys"]
+__all__ = [
+    "ENGINE_KEYS",
+    "build_variants",
+    "measure_engine",
+    "measure_engine_keys",
+    "pipeline_fps",
+    "settle_threads",
+]
 
 ENGINE_KEYS = ("latency_ms_full_engine", "engine_over_torch_fp32", "fps_full_engine")
 FULL_SIZE = (1241, 376)  # KITTI; Eigen crop 219x1152
@@ -53,7 +60,6 @@ def measure_engine_keys(
     quick: bool,
     work: Path,
     skip_precisions: tuple[str, ...] = (),
-    peaks: dict[str, float] | None = None,
 ) -> dict[str, Any]:
     """:func:`measure_engine`'s dict, or ``{"engine_note": ...}`` where a runtime is missing.
 
@@ -61,7 +67,7 @@ def measure_engine_keys(
     """
     work.mkdir(parents=True, exist_ok=True)
     try:
-        out = dict(measure_engine(quick, work, skip_precisions=skip_precisions, peaks=peaks))
+        out = dict(measure_engine(quick, work, skip_precisions=skip_precisions))
     except ImportError as e:  # onnx, onnxruntime or openvino is not installed
         return {"engine_note": f"engine figures left out: {e} (pip install 'egofusion[deploy]')"}
     missing = [k for k in ENGINE_KEYS if k not in out]
@@ -91,7 +97,7 @@ def _meta_for(entry, crop_hw: tuple[int, int]):
     )
 
 
-def _variants(
+def build_variants(
     work: Path,
     tag: str,
     size,
@@ -153,10 +159,26 @@ def _variants(
     }
 
 
-def _time_models(v: dict[str, Any], rounds: int) -> dict[str, Any]:
-    """Interleaved rounds: every variant once per round, so load changes hit all alike."""
+def _time_models(
+    v: dict[str, Any], rounds: int, gemm_precisions: tuple[str, ...] = ()
+) -> dict[str, Any]:
+    """Interleaved rounds: every variant once per round, so load changes hit all alike.
+
+    Each round first probes the GEMM peak of ``gemm_precisions`` (best of 3 products at
+    n = 2048; ``_peaks``), so that a model pass is held to the peak of its own minutes: on a
+    shared machine the GEMM rate moved from 120 to 171 GFLOP/s within an hour.
+    """
+    from egofusion.bench.gemm import GemmTimer
     from egofusion.export.runner import relative_error
 
+    timers = {}
+    for precision in gemm_precisions:
+        try:
+            timers[precision] = GemmTimer(2048, precision)
+        except RuntimeError:  # no int8 matmul in this torch: no int8 peak
+            continue
+        timers[precision].fn()
+    peaks: dict[str, list[float]] = {p: [] for p in timers}
     runners, feeds = v["runners"], v["feeds"]
     frames = v["parity_feeds"]
     ref = np.concatenate([runners["torch_fp32"](f) for f in frames])
@@ -167,6 +189,8 @@ def _time_models(v: dict[str, Any], rounds: int) -> dict[str, Any]:
         pred = np.concatenate([run(f) for f in frames])
         out[name] = {"parity": relative_error(pred, ref), "parity_frames": len(frames)}
     for _ in range(rounds):
+        for precision, timer in timers.items():
+            peaks[precision].append(max(timer.gflops() for _ in range(3)))
         for name, run in runners.items():
             t = time.perf_counter()
             run(feeds)
@@ -177,6 +201,7 @@ def _time_models(v: dict[str, Any], rounds: int) -> dict[str, Any]:
             "x", [a / b for a, b in zip(times["torch_fp32"], times[name], strict=True)]
         )
     out["_times"] = times
+    out["_peaks"] = peaks
     return out
 
 
@@ -185,7 +210,7 @@ def _clocks() -> tuple[float, float]:
     return time.perf_counter(), time.process_time()
 
 
-def _settle(window_s: float = 0.005, busy: float = 0.1, max_s: float = 0.25) -> None:
+def settle_threads(window_s: float = 0.005, busy: float = 0.1, max_s: float = 0.25) -> None:
     """Wait until this process's threads are idle: at most ``busy`` of a core over a window.
 
     ONNX Runtime's pool threads spin for a while after a run (session option
@@ -219,7 +244,7 @@ def _pipeline_latency(v: dict[str, Any], engine, repeats: int) -> dict[str, Any]
     prep = FramePreprocessor(seq, v["meta"])
 
     def once(i: int) -> tuple[dict[str, float], dict[str, float]]:
-        _settle()  # the previous model pass's pool threads must not count as reading
+        settle_threads()  # the previous model pass's pool threads must not count as reading
         marks = [_clocks()]
         rgb, a = prep.image(i)
         _, b = prep.image(i + 1)
@@ -360,16 +385,21 @@ def _compute_bound(
     }
 
 
-def _pipeline_fps(v: dict[str, Any], engine, runs: int) -> dict[str, Any]:
-    """Steady-state frames/s of the overlapped runner (first 2 pairs excluded)."""
+def pipeline_fps(v: dict[str, Any], engine, runs: int, wrap_pairs=None) -> dict[str, Any]:
+    """Steady-state frames/s of the overlapped runner (first 2 pairs excluded).
+
+    ``wrap_pairs`` (iterator -> iterator) wraps the pairs the worker thread computes; its code
+    runs in that thread (benchmarks/bench_engine_overlap.py sets the thread's priority so).
+    """
     from egofusion.data.kitti import open_sequence
     from egofusion.export.runner import FramePreprocessor, overlapped
 
     fps = []
     for _ in range(runs):
         prep = FramePreprocessor(open_sequence(v["root"], "00"), v["meta"])
+        pairs = prep.pairs() if wrap_pairs is None else wrap_pairs(prep.pairs())
         stamps = []
-        for _, feeds in overlapped(prep.pairs()):
+        for _, feeds in overlapped(pairs):
             engine(feeds)
             stamps.append(time.perf_counter())
         if len(stamps) >= 4:
@@ -384,14 +414,12 @@ def measure_engine(
     settings_quick: bool | None = None,
     log=None,
     skip_precisions: tuple[str, ...] = (),
-    peaks: dict[str, float] | None = None,
 ) -> dict[str, Any]:
     """The engine figures (see the module docstring); ``quick`` shrinks repeats and frames.
 
     ``skip_precisions`` ("bf16", "int8") leaves those candidates out: precisions this CPU only
-    emulates, whose model passes at 219x1152 take seconds each. ``peaks`` (precision -> best
-    GEMM GFLOP/s, the suite's GEMM step) is what ``engine_model_fraction_of_peak`` divides by;
-    without it the GEMM peaks are measured here.
+    emulates, whose model passes at 219x1152 take seconds each. ``engine_model_fraction_of_peak``
+    holds each round's model pass to the GEMM peak of its precision probed in the same round.
     """
     import tempfile
 
@@ -414,11 +442,11 @@ def measure_engine(
     n_frames = 8 if quick else 24
 
     candidates = tuple(c for c in CANDIDATES if c[1] not in skip_precisions)
-    cpu = _variants(work, "cpu", CPU_SIZE, CPU_SCALE, 4, 3, threads, log, candidates)
+    cpu = build_variants(work, "cpu", CPU_SIZE, CPU_SCALE, 4, 3, threads, log, candidates)
     cpu_t = _time_models(cpu, rounds * 4)
     calib = 4 if quick else 16
-    full = _variants(work, "full", FULL_SIZE, 1.0, n_frames, calib, threads, log, candidates)
-    full_t = _time_models(full, rounds)
+    full = build_variants(work, "full", FULL_SIZE, 1.0, n_frames, calib, threads, log, candidates)
+    full_t = _time_models(full, rounds, tuple(sorted({c[1] for c in candidates})))
 
     decisions = {}
     for name, res in full_t.items():
@@ -432,22 +460,24 @@ def measure_engine(
     log(f"engine: chosen {chosen} ({full_t[chosen]['ms']:.1f} ms at 219x1152)")
 
     engine = full["runners"][chosen]
-    if peaks is None:
-        from egofusion.bench.gemm import measure_gemm_peak
-
-        peaks = measure_gemm_peak(2048, 3)["best"]
     model_flops = _forward_flops(full["model"], full["feeds"], full["meta"])
-    peak = peaks.get(precision, float("nan"))
-    of_peak = {
-        sfx: model_flops / (full_t[chosen][f"ms{sfx}"] / 1e3) / 1e9 / peak
-        for sfx in ("", "_min", "_max")
-    }
+    # Each round's model pass against the GEMM peak probed just before it (_time_models).
+    round_peaks = full_t["_peaks"].get(precision, [])
+    of_peak = spread(
+        "f",
+        [
+            model_flops / (ms / 1e3) / 1e9 / peak
+            for ms, peak in zip(full_t["_times"][chosen], round_peaks, strict=False)
+        ]
+        or [float("nan")],
+    )
+    peak = float(np.median(round_peaks)) if round_peaks else float("nan")
     lat = _pipeline_latency(full, engine, rounds)
     # Overlapped pipeline: the model and the flow each get the cores; also try one each. Three
     # passes even when quick (a pass of 8 frames is 2 s here): one pass's 5 frame intervals
     # gave over-stage-bound ratios from 0.77 to 0.98 on one machine within the hour.
     fps_runs = 3
-    fps_shared = _pipeline_fps(full, engine, fps_runs)
+    fps_shared = pipeline_fps(full, engine, fps_runs)
     prev = cv2.getNumThreads()
     try:
         cv2.setNumThreads(1)
@@ -459,7 +489,7 @@ def measure_engine(
             precision="bf16" if precision == "bf16" else "fp32",
         )
         split_engine(full["feeds"])
-        fps_split = _pipeline_fps(full, split_engine, fps_runs)
+        fps_split = pipeline_fps(full, split_engine, fps_runs)
     finally:
         cv2.setNumThreads(prev)
     best_fps, fps_config = (
@@ -505,12 +535,12 @@ def measure_engine(
         # and the cores (the ones this process may use) at cores * 1000 / its core-ms per frame.
         **_stage_bound(best_fps, lat["stages"]),
         **_compute_bound(best_fps, lat["stages"], lat["stages_cpu"], threads),
-        "engine_model_fraction_of_peak": of_peak[""],
-        # the slowest model pass gives the lowest fraction, the fastest the highest
-        "engine_model_fraction_of_peak_min": of_peak["_max"],
-        "engine_model_fraction_of_peak_max": of_peak["_min"],
+        "engine_model_fraction_of_peak": of_peak["f"],
+        "engine_model_fraction_of_peak_min": of_peak["f_min"],
+        "engine_model_fraction_of_peak_max": of_peak["f_max"],
         "engine_model_gflop": model_flops / 1e9,
         "engine_peak_gflops": peak,
+        "engine_peak_gflops_per_round": [round(x, 1) for x in round_peaks],
         "fps_full_engine_shared_threads": fps_shared["fps"],
         "fps_full_engine_split_threads": fps_split["fps"],
         "engine": engine_name,

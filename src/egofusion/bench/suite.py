@@ -189,12 +189,7 @@ def run(
             step(
                 "engine",
                 "exported engine",
-                lambda: measure_engine_keys(
-                    s.preset == "tiny",
-                    work / "engine",
-                    skip,
-                    d["gemm"]["best"] if "gemm" in d else None,
-                ),
+                lambda: measure_engine_keys(s.preset == "tiny", work / "engine", skip),
             )
         elif "engine" in steps:
             d["engine"] = {"engine_note": "engine figures left out: BenchSettings(engine=False)"}

@@ -78,7 +78,11 @@ class Engine:
 class OnnxRuntimeEngine(Engine):
     backend = "onnxruntime"
 
-    def __init__(self, path: Path, meta: EngineMeta, threads: int, precision: str) -> None:
+    def __init__(
+        self, path: Path, meta: EngineMeta, threads: int, precision: str, spin: bool = True
+    ) -> None:
+        """``spin=False``: the pool threads sleep between runs and parallel regions instead of
+        spin-waiting (``session.intra_op.allow_spinning``), leaving the cycles to other work."""
         import onnxruntime as ort
 
         if precision != "fp32":
@@ -91,6 +95,7 @@ class OnnxRuntimeEngine(Engine):
         so.intra_op_num_threads = threads
         so.inter_op_num_threads = 1
         so.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+        so.add_session_config_entry("session.intra_op.allow_spinning", "1" if spin else "0")
         self._session = ort.InferenceSession(str(path), so, providers=["CPUExecutionProvider"])
         self._names = [i.name for i in self._session.get_inputs()]
 
