@@ -104,11 +104,20 @@ def test_provenance_block_is_named(copy: Path):
 
 
 def test_a_prose_figure_that_no_longer_matches_its_file(copy: Path):
+    import re
+
+    quick = json.loads(
+        (copy / "docs/results/bench/quick_amd-epyc-avx2_2026-12-17.json").read_text()
+    )
+    slower = re.search(r"\d+x slower", quick["notes"]["bf16_note"]).group(
+        0
+    )  # as PERFORMANCE quotes
     page = copy / "docs/PERFORMANCE.md"
-    page.write_text(page.read_text(encoding="utf-8").replace("63x slower", "36x slower"))
+    assert slower in page.read_text(encoding="utf-8")
+    page.write_text(page.read_text(encoding="utf-8").replace(slower, "1x slower"))
     problems = check(copy)
     assert [(p.page.name, p.block) for p in problems] == [("PERFORMANCE.md", "quote")]
-    assert "63x slower" in str(problems[0]) and "notes.bf16_note" in str(problems[0])
+    assert slower in str(problems[0]) and "notes.bf16_note" in str(problems[0])
 
 
 def test_a_removed_block_is_reported(copy: Path):
@@ -129,8 +138,9 @@ def test_bench_tables_name_cpu_commit_and_date():
         prov = data.get("provenance")
         # Files with a table of their own: the training-step options (PERFORMANCE.md), the
         # augmentation and temporal figures (CONFIGURATION.md, test_docs_tables_figures.py),
-        # the world's generation and the epoch by part (PERFORMANCE.md).
+        # the world's generation, the epoch by part and the engine's overlap (PERFORMANCE.md).
         own = (
+            "bench_engine_overlap",
             "bench_train_step",
             "bench_augment",
             "bench_temporal",
@@ -233,3 +243,16 @@ def test_host_rows_show_load_and_machine_speed_at_start_and_end():
     assert [r[1] for r in rows] == ["0.200 / 1.90", "177 / 135"]
     assert "2 torch threads" in rows[0][0] and "GEMM" in rows[1][0]
     assert _host_rows({"loadavg_1min": 0.5}, "src")[0][1] == "0.500"  # older files: start only
+
+
+def test_engine_overlap_table_has_a_row_per_arm_of_each_file_with_its_commit():
+    text = docs_tables.engine_overlap(REPO, docs_tables.PERFORMANCE)
+    files = sorted((REPO / "docs/results/bench").glob("engine_overlap_*.json"))
+    assert files, "no engine_overlap file is published"
+    for path in files:
+        data = json.loads(path.read_text())
+        rows = [r for r in text.splitlines() if path.name in r]
+        assert len(rows) == len(data["arms"])
+        assert all(f"({data['provenance']['commit'][:7]}, " in r for r in rows)
+        for arm, a in data["arms"].items():
+            assert any(f"`{arm}`" in r and f"{a['fps']:.3g}" in r for r in rows), arm

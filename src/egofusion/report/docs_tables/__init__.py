@@ -46,6 +46,7 @@ from egofusion.report.docs_tables.pages import (
 from egofusion.report.docs_tables.performance import (
     BENCH_ROWS,
     bench_by_cpu,
+    engine_overlap,
     epoch_parts,
     train_step_options,
 )
@@ -89,6 +90,7 @@ __all__ = [
     "Quote",
     "Study",
     "bench_by_cpu",
+    "engine_overlap",
     "epoch_parts",
     "check",
     "fresh_clone",

@@ -7,7 +7,12 @@ from pathlib import Path
 
 from egofusion.report.docs_tables.augment import augment_figures
 from egofusion.report.docs_tables.imu import imu_drift
-from egofusion.report.docs_tables.performance import bench_by_cpu, epoch_parts, train_step_options
+from egofusion.report.docs_tables.performance import (
+    bench_by_cpu,
+    engine_overlap,
+    epoch_parts,
+    train_step_options,
+)
 from egofusion.report.docs_tables.readme import fresh_clone, main_job_table, results_at_a_glance
 from egofusion.report.docs_tables.results import STUDIES
 from egofusion.report.docs_tables.studies import _study_block, provenance_table, robustness_table
@@ -30,6 +35,7 @@ BLOCKS: dict[tuple[Path, str], Callable[[Path, Path], str]] = {
     (PERFORMANCE, "bench-by-cpu"): bench_by_cpu,
     (PERFORMANCE, "train-step-options"): train_step_options,
     (PERFORMANCE, "epoch-parts"): epoch_parts,
+    (PERFORMANCE, "engine-overlap"): engine_overlap,
     (PERFORMANCE, "world-generation"): world_generation,
     (DATA, "imu-drift"): imu_drift,
     (CONFIGURATION, "augment-figures"): augment_figures,

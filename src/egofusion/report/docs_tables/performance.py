@@ -213,3 +213,38 @@ def epoch_parts(root: Path, page: Path) -> str:
     lines = _md_table(header, rows, "lrrrrrrll")
     lines += ["", f"*From `{BENCH.as_posix()}/epoch_*.json` (`{COMMAND}`).*"]
     return "\n".join(lines)
+
+
+def engine_overlap(root: Path, page: Path) -> str:
+    """PERFORMANCE.md's table of the engine pipeline's overlap options
+    (benchmarks/bench_engine_overlap.py): frames/s per arm against today's runner."""
+    rows = []
+    for f in _bench_files(root):
+        d = f.data
+        if d.get("benchmark") != "bench_engine_overlap":
+            continue
+        bound = (
+            f"{_num(d['stage_bound_fps'])} (1000 / {_num(d['model_ms_alone']['spin']['ms'])} ms)"
+        )
+        for arm, a in d["arms"].items():
+            rows.append(
+                [
+                    f"`{arm}`",
+                    _ranged(a, "fps"),
+                    _ranged(a, "over_today"),
+                    a["faster_in"],
+                    bound,
+                    f.source(page),
+                ]
+            )
+    header = [
+        "arm",
+        "frames/s",
+        "over today",
+        "faster in",
+        "stage bound, frames/s",
+        "source (commit, date)",
+    ]
+    lines = _md_table(header, rows, "lrrrrl")
+    lines += ["", f"*From `{BENCH.as_posix()}/engine_overlap_*.json` (`{COMMAND}`).*"]
+    return "\n".join(lines)

@@ -86,7 +86,7 @@ class Quote:
 QUOTES: tuple[Quote, ...] = (
     Quote(
         PERFORMANCE,
-        "63x slower",
+        "55x slower",
         f"{BENCH}/{AMD_QUICK} notes.bf16_note",
         lambda root: re.search(r"\d+x slower", _bench(AMD_QUICK)(root)["notes"]["bf16_note"]).group(
             0
@@ -94,7 +94,7 @@ QUOTES: tuple[Quote, ...] = (
     ),
     Quote(
         PERFORMANCE,
-        "327 against 177 GOP/s",
+        "188 against 104 GOP/s",
         f"{BENCH}/{AMD_QUICK} gemm_peak_gops_int8, gemm_peak_gflops",
         _bench_keys(
             AMD_QUICK, "{:.0f} against {:.0f} GOP/s", "gemm_peak_gops_int8", "gemm_peak_gflops"
