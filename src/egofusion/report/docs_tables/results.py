@@ -38,6 +38,7 @@ STUDIES: tuple[Study, ...] = (
     Study("optimizer", "optimizer"),
     Study("batch_size", "batch size"),
     Study("fusion_vs_deepvo", "fusion vs DeepVO"),
+    Study("deepvo_augmentation", "DeepVO's augmentation"),
     Study("precision", "precision"),
     Study("fusion", "fusion stage"),
     Study("modality", "modalities"),
