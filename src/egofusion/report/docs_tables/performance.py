@@ -117,6 +117,13 @@ def _host_rows(host: Mapping[str, Any], source: str) -> list[list[str]]:
     return rows
 
 
+def _bench_table(header: list[str], rows: list[list[str]], align: str, files: str) -> str:
+    """A Markdown table and the line naming the bench files (``files``, a glob) it is from."""
+    lines = _md_table(header, rows, align)
+    lines += ["", f"*From `{BENCH.as_posix()}/{files}` (`{COMMAND}`).*"]
+    return "\n".join(lines)
+
+
 def _engine_stages(d: Mapping[str, Any]) -> str:
     """``; onnxruntime fp32, stages: model 200, flow 43 ms`` from the engine step's details."""
     engine = (d.get("details") or {}).get("engine") or {}
@@ -170,9 +177,7 @@ def train_step_options(root: Path, page: Path) -> str:
                 ]
             )
     header = ["input", "option", "speed-up over eager", "faster in", "source (commit, date)"]
-    lines = _md_table(header, rows, "llrrl")
-    lines += ["", f"*From `{BENCH.as_posix()}/train_step_*.json` (`{COMMAND}`).*"]
-    return "\n".join(lines)
+    return _bench_table(header, rows, "llrrl", "train_step_*.json")
 
 
 def epoch_parts(root: Path, page: Path) -> str:
@@ -210,9 +215,7 @@ def epoch_parts(root: Path, page: Path) -> str:
         "fit without (speed-up)",
         "source (commit, date)",
     ]
-    lines = _md_table(header, rows, "lrrrrrrll")
-    lines += ["", f"*From `{BENCH.as_posix()}/epoch_*.json` (`{COMMAND}`).*"]
-    return "\n".join(lines)
+    return _bench_table(header, rows, "lrrrrrrll", "epoch_*.json")
 
 
 def engine_overlap(root: Path, page: Path) -> str:
@@ -245,6 +248,4 @@ def engine_overlap(root: Path, page: Path) -> str:
         "stage bound, frames/s",
         "source (commit, date)",
     ]
-    lines = _md_table(header, rows, "lrrrrl")
-    lines += ["", f"*From `{BENCH.as_posix()}/engine_overlap_*.json` (`{COMMAND}`).*"]
-    return "\n".join(lines)
+    return _bench_table(header, rows, "lrrrrl", "engine_overlap_*.json")
