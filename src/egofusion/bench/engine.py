@@ -166,7 +166,8 @@ def _time_models(
 
     Each round first probes the GEMM peak of ``gemm_precisions`` (best of 3 products at
     n = 2048; ``_peaks``), so that a model pass is held to the peak of its own minutes: on a
-    shared machine the GEMM rate moved from 120 to 171 GFLOP/s within an hour.
+    shared machine one quick run's GEMM rate read 104 GFLOP/s in its first step and 153-173 in
+    this one's rounds (docs/results/bench/quick_amd-epyc-avx2_2026-12-17.json).
     """
     from egofusion.bench.gemm import GemmTimer
     from egofusion.export.runner import relative_error
@@ -474,8 +475,8 @@ def measure_engine(
     peak = float(np.median(round_peaks)) if round_peaks else float("nan")
     lat = _pipeline_latency(full, engine, rounds)
     # Overlapped pipeline: the model and the flow each get the cores; also try one each. Three
-    # passes even when quick (a pass of 8 frames is 2 s here): one pass's 5 frame intervals
-    # gave over-stage-bound ratios from 0.77 to 0.98 on one machine within the hour.
+    # passes even when quick (a pass of 8 frames is about 2 s on 2 cores): one pass's 5 frame
+    # intervals are too few for a median and a range.
     fps_runs = 3
     fps_shared = pipeline_fps(full, engine, fps_runs)
     prev = cv2.getNumThreads()
