@@ -8,8 +8,9 @@ for every precision: it follows the shapes) and divided by the measured time of 
 peaks are measured again between the steps, and each variant's FLOP/s is taken against the
 peak of its own precision from the same repetition: load from other processes on a shared
 machine then weighs on both sides of the fraction alike. ``train_step_fraction_of_peak`` puts
-the default step (float32, contiguous) against the *best* GEMM peak of the run instead: the
-share of what the chip can do that a training step uses. A precision the GEMM step found
+the default step (float32, contiguous) against the *best* of its repetition's GEMM probes
+instead: the share of what the chip could do at that moment that a training step uses (the
+run's best would hold a step to another moment's speed, and a shared machine's moves). A precision the GEMM step found
 emulated (bf16 without AVX-512 BF16 or AMX) is left out, with ``bf16_training_note``: its steps would
 take minutes and measure the emulation.
 """
@@ -85,7 +86,7 @@ def flops_at(
         model.train()
         opt = optimizer_factory()(params=model.parameters())
         variants[name] = {"model": model, "batch": b, "opt": opt, "precision": precision}
-        variants[name].update(times=[], peaks=[])
+        variants[name].update(times=[], peaks=[], best=[])
     loss_fn = pose_loss()
     for v in variants.values():  # warm-up: allocator, oneDNN primitives, AdamW state
         train_step(v["model"], loss_fn, v["opt"], v["batch"], v["precision"])
@@ -93,13 +94,17 @@ def flops_at(
     for g in gemms.values():
         g.fn()
     peaks: dict[str, list[float]] = {p: [] for p in gemms}
+    best: dict[str, list[float]] = {p: [] for p in gemms}
     for r in range(repeats):
         for p, g in gemms.items():
-            peaks[p].append(median(g.gflops() for _ in range(3)))
+            probes = [g.gflops() for _ in range(3)]
+            peaks[p].append(median(probes))
+            best[p].append(max(probes))
         order = list(variants.values())
         for v in order if r % 2 == 0 else order[::-1]:
             v["times"].append(time_step(v, loss_fn))
             v["peaks"].append(peaks[v["precision"]][-1])
+            v["best"].append(best[v["precision"]][-1])
     out: dict[str, Any] = {
         "input_hw": list(hw),
         "batch_size": batch_size,
@@ -109,12 +114,12 @@ def flops_at(
         "gemm_gflops_interleaved": {p: median(x) for p, x in peaks.items()},
         "gemm_gflops_per_repeat": {p: [round(y, 1) for y in x] for p, x in peaks.items()},
     }
-    best_peak = {p: max(x) for p, x in peaks.items()}
-    out["gemm_gflops_best"] = best_peak
+    out["gemm_gflops_best"] = {p: max(x) for p, x in best.items()}
+    out["gemm_gflops_best_per_repeat"] = {p: [round(y, 1) for y in x] for p, x in best.items()}
     for name, v in variants.items():
         t = median(v["times"])
         fractions = [flops / ti / 1e9 / pk for ti, pk in zip(v["times"], v["peaks"], strict=True)]
-        of_best = [flops / ti / 1e9 / best_peak[v["precision"]] for ti in v["times"]]
+        of_best = [flops / ti / 1e9 / pk for ti, pk in zip(v["times"], v["best"], strict=True)]
         out[name] = {
             "precision": v["precision"],
             "step_s": t,
@@ -170,7 +175,7 @@ def measure_flops(s: BenchSettings, emulated: Mapping[str, bool] | None = None) 
         if "bf16" in at:
             out.update(_lift(f"{base}_bf16", "bf16", at))
         # The training step as Lightning runs it by default (float32, contiguous) against the
-        # best GEMM peak of the run: what fraction of the chip the step uses (issue 24).
+        # best GEMM probe of its repetition: what fraction of the chip the step uses (issue 24).
         out.update(
             _lift(f"train_step_fraction_of_peak{tag}", "contiguous", at, "fraction_of_best_peak")
         )

@@ -30,7 +30,7 @@ TARGETS: dict[str, tuple[str | None, float | None, str, str]] = {
         ">=",
         0.60,
         "",
-        "fp32 train-step FLOP/s / best fp32 GEMM peak of the run, 219x1152",
+        "fp32 train-step FLOP/s / best fp32 GEMM probe of its repetition, 219x1152",
     ),
     "train_step_fraction_of_peak_cpu_preset": (None, None, "", "same at the CPU preset 27x144"),
     "flops_fraction_of_gemm_peak_cpu_preset_channels_last": (
@@ -75,7 +75,7 @@ TARGETS: dict[str, tuple[str | None, float | None, str, str]] = {
         ">=",
         0.70,
         "",
-        "engine model pass FLOP/s / best GEMM peak of its precision, 219x1152",
+        "engine model pass FLOP/s / best GEMM probe of its precision in its round, 219x1152",
     ),
     "fps_full_engine": (">=", 10.0, "/s", "engine pipeline, stages overlapped across frames"),
     "fps_full_engine_over_stage_bound": (
