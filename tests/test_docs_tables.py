@@ -15,6 +15,7 @@ import pytest
 
 from egofusion.report import docs_tables
 from egofusion.report.docs_tables import README, STUDIES_MD, check, write
+from egofusion.report.docs_tables.formatting import _num
 
 REPO = Path(__file__).resolve().parents[1]  # this checkout, wherever the package is installed
 
@@ -159,7 +160,7 @@ def test_bench_tables_name_cpu_commit_and_date():
     quick = json.loads(
         (REPO / "docs/results/bench/quick_amd-epyc-avx2_2026-12-17.json").read_text()
     )
-    assert f"{quick['lightning_over_plain']:.3f}" in text
+    assert _num(quick["lightning_over_plain"]) in text
 
 
 def test_epoch_table_has_a_row_per_thread_count_of_each_file_with_its_commit():

@@ -86,7 +86,7 @@ class Quote:
 QUOTES: tuple[Quote, ...] = (
     Quote(
         PERFORMANCE,
-        "55x slower",
+        "64x slower",
         f"{BENCH}/{AMD_QUICK} notes.bf16_note",
         lambda root: re.search(r"\d+x slower", _bench(AMD_QUICK)(root)["notes"]["bf16_note"]).group(
             0
@@ -94,10 +94,28 @@ QUOTES: tuple[Quote, ...] = (
     ),
     Quote(
         PERFORMANCE,
-        "188 against 104 GOP/s",
+        "303 against 167 GOP/s",
         f"{BENCH}/{AMD_QUICK} gemm_peak_gops_int8, gemm_peak_gflops",
         _bench_keys(
             AMD_QUICK, "{:.0f} against {:.0f} GOP/s", "gemm_peak_gops_int8", "gemm_peak_gflops"
+        ),
+    ),
+    Quote(
+        PERFORMANCE,
+        "read 167 GFLOP/s at the start and 122 at the end",
+        f"{BENCH}/{AMD_QUICK} host.gemm_fp32_gflops, host.gemm_fp32_gflops_end",
+        lambda root: "read {:.0f} GFLOP/s at the start and {:.0f} at the end".format(
+            _bench(AMD_QUICK)(root)["host"]["gemm_fp32_gflops"],
+            _bench(AMD_QUICK)(root)["host"]["gemm_fp32_gflops_end"],
+        ),
+    ),
+    Quote(
+        PERFORMANCE,
+        "ranged from 98 to 160",
+        f"{BENCH}/{AMD_QUICK} details.engine.engine_peak_gflops_per_round",
+        lambda root: "ranged from {:.0f} to {:.0f}".format(
+            min(_bench(AMD_QUICK)(root)["details"]["engine"]["engine_peak_gflops_per_round"]),
+            max(_bench(AMD_QUICK)(root)["details"]["engine"]["engine_peak_gflops_per_round"]),
         ),
     ),
     Quote(
