@@ -257,3 +257,17 @@ def test_engine_overlap_table_has_a_row_per_arm_of_each_file_with_its_commit():
         assert all(f"({data['provenance']['commit'][:7]}, " in r for r in rows)
         for arm, a in data["arms"].items():
             assert any(f"`{arm}`" in r and f"{a['fps']:.3g}" in r for r in rows), arm
+
+
+def test_the_newest_main_job_is_the_latest_run_not_the_last_name(tmp_path: Path):
+    from egofusion.report.docs_tables.results import _main_job
+
+    bench = tmp_path / "docs/results/bench"
+    bench.mkdir(parents=True)
+    for name, end in (("main_job_x_2026-12-17_zzz.json", "2026-12-17T10:00:00+0000"),
+                      ("main_job_x_2026-12-17_aaa.json", "2026-12-17T22:00:00+0000")):  # fmt: skip
+        (bench / name).write_text(json.dumps({"provenance": {"end": end}}))
+    path, data = _main_job(tmp_path)
+    assert (
+        path.name == "main_job_x_2026-12-17_aaa.json" and data["provenance"]["end"][11:13] == "22"
+    )

@@ -185,11 +185,15 @@ def _pm(row: pd.Series, column: str, fmt: str, sign: str = "") -> str:
 
 
 def _main_job(root: Path) -> tuple[Path, dict[str, Any]]:
-    files = sorted((root / BENCH).glob("main_job_*.json"))
-    if not files:
+    """The newest main-job file: by the end of its run (provenance), then by name."""
+    runs = [
+        (_read_json(root, p.relative_to(root)), p.relative_to(root))
+        for p in (root / BENCH).glob("main_job_*.json")
+    ]
+    if not runs:
         raise FileNotFoundError(f"no {BENCH}/main_job_*.json")
-    path = files[-1].relative_to(root)
-    return path, _read_json(root, path)
+    data, path = max(runs, key=lambda r: ((r[0].get("provenance") or {}).get("end", ""), r[1].name))
+    return path, data
 
 
 @dataclass
