@@ -159,27 +159,10 @@ def build_variants(
     }
 
 
-def _time_models(
-    v: dict[str, Any], rounds: int, gemm_precisions: tuple[str, ...] = ()
-) -> dict[str, Any]:
-    """Interleaved rounds: every variant once per round, so load changes hit all alike.
-
-    Each round first probes the GEMM peak of ``gemm_precisions`` (best of 3 products at
-    n = 2048; ``_peaks``), so that a model pass is held to the peak of its own minutes: on a
-    shared machine one quick run's GEMM rate read 104 GFLOP/s in its first step and 153-173 in
-    this one's rounds (docs/results/bench/quick_amd-epyc-avx2_2026-12-17.json).
-    """
-    from egofusion.bench.gemm import GemmTimer
+def _time_models(v: dict[str, Any], rounds: int) -> dict[str, Any]:
+    """Interleaved rounds: every variant once per round, so load changes hit all alike."""
     from egofusion.export.runner import relative_error
 
-    timers = {}
-    for precision in gemm_precisions:
-        try:
-            timers[precision] = GemmTimer(2048, precision)
-        except RuntimeError:  # no int8 matmul in this torch: no int8 peak
-            continue
-        timers[precision].fn()
-    peaks: dict[str, list[float]] = {p: [] for p in timers}
     runners, feeds = v["runners"], v["feeds"]
     frames = v["parity_feeds"]
     ref = np.concatenate([runners["torch_fp32"](f) for f in frames])
@@ -190,8 +173,6 @@ def _time_models(
         pred = np.concatenate([run(f) for f in frames])
         out[name] = {"parity": relative_error(pred, ref), "parity_frames": len(frames)}
     for _ in range(rounds):
-        for precision, timer in timers.items():
-            peaks[precision].append(max(timer.gflops() for _ in range(3)))
         for name, run in runners.items():
             t = time.perf_counter()
             run(feeds)
@@ -202,8 +183,26 @@ def _time_models(
             "x", [a / b for a, b in zip(times["torch_fp32"], times[name], strict=True)]
         )
     out["_times"] = times
-    out["_peaks"] = peaks
     return out
+
+
+def _fraction_of_peak(run, feeds, precision: str, flops: int, rounds: int) -> dict[str, Any]:
+    """``engine_model_fraction_of_peak``: each round, the GEMM peak of ``precision`` (best of 3
+    products at n = 2048), then one model pass held to it, so that a pass is held to the peak
+    of its own moment: a shared machine's GEMM rate moves within minutes (the AMD EPYC's quick
+    file in docs/results/bench records its per-round peaks). The precision is the chosen
+    engine's, which runs natively where it was the fastest."""
+    from egofusion.bench.gemm import GemmTimer
+
+    timer = GemmTimer(2048, precision)
+    timer.fn()
+    peaks, fractions = [], []
+    for _ in range(rounds):
+        peaks.append(max(timer.gflops() for _ in range(3)))
+        t = time.perf_counter()
+        run(feeds)
+        fractions.append(flops / (time.perf_counter() - t) / 1e9 / peaks[-1])
+    return {**spread("f", fractions), "peaks": peaks}
 
 
 def _clocks() -> tuple[float, float]:
@@ -447,7 +446,7 @@ def measure_engine(
     cpu_t = _time_models(cpu, rounds * 4)
     calib = 4 if quick else 16
     full = build_variants(work, "full", FULL_SIZE, 1.0, n_frames, calib, threads, log, candidates)
-    full_t = _time_models(full, rounds, tuple(sorted({c[1] for c in candidates})))
+    full_t = _time_models(full, rounds)
 
     decisions = {}
     for name, res in full_t.items():
@@ -462,17 +461,9 @@ def measure_engine(
 
     engine = full["runners"][chosen]
     model_flops = _forward_flops(full["model"], full["feeds"], full["meta"])
-    # Each round's model pass against the GEMM peak probed just before it (_time_models).
-    round_peaks = full_t["_peaks"].get(precision, [])
-    of_peak = spread(
-        "f",
-        [
-            model_flops / (ms / 1e3) / 1e9 / peak
-            for ms, peak in zip(full_t["_times"][chosen], round_peaks, strict=False)
-        ]
-        or [float("nan")],
-    )
-    peak = float(np.median(round_peaks)) if round_peaks else float("nan")
+    of_peak = _fraction_of_peak(engine, full["feeds"], precision, model_flops, rounds)
+    round_peaks = of_peak["peaks"]
+    peak = float(np.median(round_peaks))
     lat = _pipeline_latency(full, engine, rounds)
     # Overlapped pipeline: the model and the flow each get the cores; also try one each. Three
     # passes even when quick (a pass of 8 frames is about 2 s on 2 cores): one pass's 5 frame
