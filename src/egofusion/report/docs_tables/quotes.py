@@ -94,7 +94,7 @@ QUOTES: tuple[Quote, ...] = (
     ),
     Quote(
         PERFORMANCE,
-        "303 against 167 GOP/s",
+        "287 against 184 GOP/s",
         f"{BENCH}/{AMD_QUICK} gemm_peak_gops_int8, gemm_peak_gflops",
         _bench_keys(
             AMD_QUICK, "{:.0f} against {:.0f} GOP/s", "gemm_peak_gops_int8", "gemm_peak_gflops"
@@ -102,20 +102,14 @@ QUOTES: tuple[Quote, ...] = (
     ),
     Quote(
         PERFORMANCE,
-        "read 167 GFLOP/s at the start and 122 at the end",
-        f"{BENCH}/{AMD_QUICK} host.gemm_fp32_gflops, host.gemm_fp32_gflops_end",
-        lambda root: "read {:.0f} GFLOP/s at the start and {:.0f} at the end".format(
-            _bench(AMD_QUICK)(root)["host"]["gemm_fp32_gflops"],
-            _bench(AMD_QUICK)(root)["host"]["gemm_fp32_gflops_end"],
-        ),
-    ),
-    Quote(
-        PERFORMANCE,
-        "ranged from 98 to 160",
-        f"{BENCH}/{AMD_QUICK} details.engine.engine_peak_gflops_per_round",
-        lambda root: "ranged from {:.0f} to {:.0f}".format(
-            min(_bench(AMD_QUICK)(root)["details"]["engine"]["engine_peak_gflops_per_round"]),
-            max(_bench(AMD_QUICK)(root)["details"]["engine"]["engine_peak_gflops_per_round"]),
+        "184 GFLOP/s, with a float32 probe of 180 / 180 at its start / end",
+        f"{BENCH}/{AMD_QUICK} gemm_peak_gflops, host.gemm_fp32_gflops{{,_end}}",
+        lambda root: (
+            "{:.0f} GFLOP/s, with a float32 probe of {:.0f} / {:.0f} at its start / end".format(
+                _bench(AMD_QUICK)(root)["gemm_peak_gflops"],
+                _bench(AMD_QUICK)(root)["host"]["gemm_fp32_gflops"],
+                _bench(AMD_QUICK)(root)["host"]["gemm_fp32_gflops_end"],
+            )
         ),
     ),
     Quote(
