@@ -194,7 +194,10 @@ def _fraction_of_peak(run, feeds, precision: str, flops: int, rounds: int) -> di
     engine's, which runs natively where it was the fastest."""
     from egofusion.bench.gemm import GemmTimer
 
-    timer = GemmTimer(2048, precision)
+    try:
+        timer = GemmTimer(2048, precision)
+    except RuntimeError:  # no int8 matmul in this torch: no peak to hold the pass to
+        return {**spread("f", [float("nan")]), "peaks": []}
     timer.fn()
     peaks, fractions = [], []
     for _ in range(rounds):
@@ -463,7 +466,7 @@ def measure_engine(
     model_flops = _forward_flops(full["model"], full["feeds"], full["meta"])
     of_peak = _fraction_of_peak(engine, full["feeds"], precision, model_flops, rounds)
     round_peaks = of_peak["peaks"]
-    peak = float(np.median(round_peaks))
+    peak = float(np.median(round_peaks)) if round_peaks else float("nan")
     lat = _pipeline_latency(full, engine, rounds)
     # Overlapped pipeline: the model and the flow each get the cores; also try one each. Three
     # passes even when quick (a pass of 8 frames is about 2 s on 2 cores): one pass's 5 frame
