@@ -105,11 +105,10 @@ def build(option: str, base, batch):
 def main(argv: list[str] | None = None) -> int:
     import torch
 
-    from egofusion.bench.gemm import machine_speed_gflops
     from egofusion.bench.models import build_model, pose_loss, random_batch, train_step
     from egofusion.bench.report import write_json
     from egofusion.bench.stats import paired_ratios, spread
-    from egofusion.bench.suite import host_info
+    from egofusion.bench.suite import finish_host_info, host_info
     from egofusion.provenance import provenance
 
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
@@ -173,7 +172,7 @@ def main(argv: list[str] | None = None) -> int:
             "faster_in": f"{sum(b > m for m, b in zip(ms, base_ms, strict=True))}/{len(ms)}",
             "step_ms_per_repeat": [round(x, 1) for x in ms],
         }
-    host["gemm_fp32_gflops_end"] = machine_speed_gflops()
+    finish_host_info(host)
     result["provenance"] = provenance(started=started)
     if a.json:
         write_json(a.json, result)

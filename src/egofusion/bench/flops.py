@@ -10,9 +10,9 @@ peak of its own precision from the same repetition: load from other processes on
 machine then weighs on both sides of the fraction alike. ``train_step_fraction_of_peak`` puts
 the default step (float32, contiguous) against the *best* of its repetition's GEMM probes
 instead: the share of what the chip could do at that moment that a training step uses (the
-run's best would hold a step to another moment's speed, and a shared machine's moves). A precision the GEMM step found
-emulated (bf16 without AVX-512 BF16 or AMX) is left out, with ``bf16_training_note``: its steps would
-take minutes and measure the emulation.
+run's best would hold a step to another moment's speed, and a shared machine's moves). A
+precision the GEMM step found emulated (bf16 without AVX-512 BF16 or AMX) is left out, with
+``bf16_training_note``: its steps would take minutes and measure the emulation.
 """
 
 from __future__ import annotations

@@ -32,18 +32,16 @@ def publish(
 ) -> Path:
     """Finish a benchmark script's ``result`` and write it.
 
-    Sets the host block's 1-minute load average and float32 GEMM speed at the end
-    (``result["host"]``, from ``suite.host_info`` at the start) and the provenance block (commit, command, machine,
-    ``started`` to now), prints the load at the start and the end, then writes
-    ``<folder>/<name>_<cpu>_<date>.json`` (or ``out``) atomically and prints its path."""
-    from egofusion.bench.gemm import machine_speed_gflops
+    Adds the machine at the end to the host block (``result["host"]``, from
+    ``suite.host_info`` at the start; ``suite.finish_host_info``) and the provenance block
+    (commit, command, machine, ``started`` to now), prints the load and GEMM speed at the start
+    and the end, then writes ``<folder>/<name>_<cpu>_<date>.json`` (or ``out``) atomically and
+    prints its path."""
+    from egofusion.bench.suite import finish_host_info
     from egofusion.hardware import cpu_slug
     from egofusion.provenance import provenance
 
-    host = result["host"]
-    if hasattr(os, "getloadavg"):
-        host["loadavg_1min_end"] = os.getloadavg()[0]
-    host["gemm_fp32_gflops_end"] = machine_speed_gflops()
+    host = finish_host_info(result["host"])
     result["provenance"] = provenance(started=started)
     print(
         "1-minute load average at the start / end: "

@@ -32,7 +32,7 @@ from egofusion.bench.settings import BenchSettings
 from egofusion.bench.targets import LATENCY_BUDGET_MS, RANGED, TARGETS, passes
 from egofusion.provenance import provenance
 
-__all__ = ["STEPS", "run", "select_steps", "host_info", "headline"]
+__all__ = ["STEPS", "run", "select_steps", "host_info", "finish_host_info", "headline"]
 
 
 def host_info() -> dict[str, Any]:
@@ -63,6 +63,15 @@ def host_info() -> dict[str, Any]:
         "cpu_capability": torch.backends.cpu.get_cpu_capability(),
         "cuda": bool(torch.cuda.is_available()),
     }
+
+
+def finish_host_info(host: dict[str, Any]) -> dict[str, Any]:
+    """``host`` (from :func:`host_info` at the start) with the machine at the end: the
+    1-minute load average and the float32 GEMM speed (``*_end``)."""
+    if hasattr(os, "getloadavg"):
+        host["loadavg_1min_end"] = os.getloadavg()[0]
+    host["gemm_fp32_gflops_end"] = machine_speed_gflops()
+    return host
 
 
 def headline(measurement: Mapping[str, Any]) -> dict[str, Any]:
@@ -221,9 +230,7 @@ def run(
     result["total_seconds"] = round(time.perf_counter() - t_start, 1)
     result["host"]["torch_threads_end"] = torch.get_num_threads()
     result["provenance"] = provenance(started=started)
-    if hasattr(os, "getloadavg"):
-        result["host"]["loadavg_1min_end"] = os.getloadavg()[0]
-    result["host"]["gemm_fp32_gflops_end"] = machine_speed_gflops()
+    finish_host_info(result["host"])
     return result
 
 

@@ -17,6 +17,7 @@ bf16).
 
 from __future__ import annotations
 
+import functools
 import threading
 from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
@@ -26,17 +27,18 @@ from torch import Tensor, nn
 
 __all__ = ["branch_features", "branch_pool"]
 
-_POOL: ThreadPoolExecutor | None = None
+_POOL: tuple[ThreadPoolExecutor, int] | None = None  # the pool and its size
 _POOL_LOCK = threading.Lock()
 
 
 def branch_pool(workers: int = 2) -> ThreadPoolExecutor:
-    """The process-wide pool of branch threads (created once, ``workers`` threads)."""
+    """The process-wide pool of branch threads (made once, again only to grow)."""
     global _POOL
     with _POOL_LOCK:
-        if _POOL is None or _POOL._max_workers < workers:  # noqa: SLF001 - the size it was made
-            _POOL = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="egofusion-branch")
-        return _POOL
+        if _POOL is None or _POOL[1] < workers:
+            pool = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="egofusion-branch")
+            _POOL = (pool, workers)
+        return _POOL[0]
 
 
 def _in_threads(fns: Sequence[Callable[[], object]]) -> list:
@@ -46,19 +48,25 @@ def _in_threads(fns: Sequence[Callable[[], object]]) -> list:
     return [first, *(f.result() for f in futures)]
 
 
+def _encode(enc: nn.Module, x: Tensor, grad: bool, inference: bool) -> Tensor:
+    """``enc(x)`` in a branch thread, under the caller's grad and inference modes (both are
+    thread-local in torch)."""
+    with torch.inference_mode(inference), torch.set_grad_enabled(grad):
+        return enc(x)
+
+
+def _encoders_in_threads(encoders, inputs, grad: bool, inference: bool = False) -> list[Tensor]:
+    calls = [
+        functools.partial(_encode, e, x, grad, inference)
+        for e, x in zip(encoders, inputs, strict=True)
+    ]
+    return _in_threads(calls)
+
+
 def branch_features(encoders: Sequence[nn.Module], inputs: Sequence[Tensor]) -> list[Tensor]:
     """``[encoder(x) for encoder, x in zip(encoders, inputs)]``, the encoders in threads."""
     if not torch.is_grad_enabled():
-        inference = torch.is_inference_mode_enabled()
-
-        def forward(enc: nn.Module, x: Tensor) -> Callable[[], Tensor]:
-            def run() -> Tensor:
-                with torch.inference_mode(inference), torch.no_grad():
-                    return enc(x)
-
-            return run
-
-        return _in_threads([forward(e, x) for e, x in zip(encoders, inputs, strict=True)])
+        return _encoders_in_threads(encoders, inputs, False, torch.is_inference_mode_enabled())
     params = [[p for p in enc.parameters() if p.requires_grad] for enc in encoders]
     flat = [p for group in params for p in group]
     return list(
@@ -73,15 +81,7 @@ class _BranchFunction(torch.autograd.Function):
     @staticmethod
     def forward(ctx, encoders, counts, n_inputs, *tensors):  # noqa: D102
         inputs, params = tensors[:n_inputs], tensors[n_inputs:]
-
-        def forward(enc: nn.Module, x: Tensor) -> Callable[[], Tensor]:
-            def run() -> Tensor:
-                with torch.enable_grad():
-                    return enc(x)
-
-            return run
-
-        feats = _in_threads([forward(e, x) for e, x in zip(encoders, inputs, strict=True)])
+        feats = _encoders_in_threads(encoders, inputs, grad=True)
         groups, start = [], 0
         for n in counts:
             groups.append(tuple(params[start : start + n]))
