@@ -271,3 +271,26 @@ def test_the_newest_main_job_is_the_latest_run_not_the_last_name(tmp_path: Path)
     assert (
         path.name == "main_job_x_2026-12-17_aaa.json" and data["provenance"]["end"][11:13] == "22"
     )
+
+
+def test_the_fresh_clone_line_gives_the_range_of_runs_that_did_the_same_work(tmp_path: Path):
+    from egofusion.report.docs_tables.readme import fresh_clone
+
+    bench = tmp_path / "docs/results/bench"
+    bench.mkdir(parents=True)
+    machine = {"cpu_model": "AMD EPYC", "cpu_cores": 2}
+    stages = {"world_generation": 90, "preprocessing": 5, "training_16_epochs": 320,
+              "test_and_baselines": 36}  # fmt: skip
+    for name, end, wall, rpe in (
+        ("main_job_a.json", "2026-12-17T10:00:00+0000", 830, 0.15),  # other work: not counted
+        ("main_job_b.json", "2026-12-17T12:00:00+0000", 601, 0.1336),
+        ("main_job_c.json", "2026-12-17T23:00:00+0000", 459, 0.1336),
+    ):
+        record = {"provenance": {"end": end, "commit": "0" * 40, "machine": machine},
+                  "wall_s_total": wall, "stages_s": stages,
+                  "test_mean": {"fusion": {"rpe_trans": rpe}}}  # fmt: skip
+        (bench / name).write_text(json.dumps(record))
+    line = fresh_clone(tmp_path, tmp_path / "README.md")
+    assert "took **459 s**" in line and "2 runs there" in line and "459-601 s" in line
+    (bench / "main_job_b.json").unlink()
+    assert "runs there" not in fresh_clone(tmp_path, tmp_path / "README.md")

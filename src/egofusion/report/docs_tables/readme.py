@@ -19,6 +19,7 @@ from egofusion.report.docs_tables.results import (
     _arm_columns,
     _arm_label,
     _main_job,
+    _main_job_repeats,
     _pm,
     _report_md,
     _report_provenance,
@@ -156,16 +157,25 @@ def main_job_table(root: Path, page: Path) -> str:
 
 
 def fresh_clone(root: Path, page: Path) -> str:
-    """One line: the fresh clone's main-job time and its stages, from the main-job JSON."""
+    """One line: the fresh clone's main-job time and its stages, from the newest main-job JSON,
+    with the range of the runs that did the same work on that CPU (the machine's speed varies)."""
     path, data = _main_job(root)
     stages = data["stages_s"]
     epochs = next(k for k in stages if k.startswith("training_"))
     machine = (data.get("provenance") or {}).get("machine") or {}
     cpu = f"{machine.get('cpu_cores', '?')}-core {machine.get('cpu_model', 'unnamed CPU')}"
-    return (
+    line = (
         f"On a {cpu} ({_link(page, path)}, commit {_short(data.get('provenance') or {})}) "
         f"a fresh clone took **{data['wall_s_total']:.0f} s** "
         f"(world generation {stages['world_generation']:.0f} s, "
         f"{epochs.split('_')[1]} epochs {stages[epochs]:.0f} s, "
         f"test and baselines {stages['test_and_baselines']:.0f} s)"
     )
+    repeats = [r[1]["wall_s_total"] for r in _main_job_repeats(root)]
+    if len(repeats) > 1:
+        line += (
+            f"; {len(repeats)} runs there with bitwise the same test metrics took "
+            f"{min(repeats):.0f}-{max(repeats):.0f} s, as the shared machine's speed moved "
+            f"([PERFORMANCE](docs/PERFORMANCE.md#the-main-job))"
+        )
+    return line

@@ -184,16 +184,35 @@ def _pm(row: pd.Series, column: str, fmt: str, sign: str = "") -> str:
     return text if int(row["n"]) < 2 or pd.isna(std) else f"{text} ± {std:{fmt}}"
 
 
-def _main_job(root: Path) -> tuple[Path, dict[str, Any]]:
-    """The newest main-job file: by the end of its run (provenance), then by name."""
+def _main_jobs(root: Path) -> list[tuple[Path, dict[str, Any]]]:
+    """Every main-job file, oldest run first: by the end of its run (provenance), then by name."""
     runs = [
-        (_read_json(root, p.relative_to(root)), p.relative_to(root))
+        (p.relative_to(root), _read_json(root, p.relative_to(root)))
         for p in (root / BENCH).glob("main_job_*.json")
     ]
     if not runs:
         raise FileNotFoundError(f"no {BENCH}/main_job_*.json")
-    data, path = max(runs, key=lambda r: ((r[0].get("provenance") or {}).get("end", ""), r[1].name))
-    return path, data
+    return sorted(runs, key=lambda r: ((r[1].get("provenance") or {}).get("end", ""), r[0].name))
+
+
+def _main_job(root: Path) -> tuple[Path, dict[str, Any]]:
+    """The newest main-job file: by the end of its run (provenance), then by name."""
+    return _main_jobs(root)[-1]
+
+
+def _same_work(a: Mapping[str, Any], b: Mapping[str, Any]) -> bool:
+    """Whether two main-job runs did the same work: the same CPU model and core count, and
+    bitwise the same test metrics of the trained model (same world, same training, same test)."""
+    machine = [((r.get("provenance") or {}).get("machine") or {}) for r in (a, b)]
+    cpu = [(m.get("cpu_model"), m.get("cpu_cores")) for m in machine]
+    metrics = [(r.get("test_mean") or {}).get("fusion") for r in (a, b)]
+    return cpu[0] == cpu[1] and metrics[0] is not None and metrics[0] == metrics[1]
+
+
+def _main_job_repeats(root: Path) -> list[tuple[Path, dict[str, Any]]]:
+    """The main-job runs that did the newest run's work (:func:`_same_work`), oldest first."""
+    runs = _main_jobs(root)
+    return [r for r in runs if _same_work(r[1], runs[-1][1])]
 
 
 @dataclass
