@@ -17,6 +17,7 @@ from egofusion.report.docs_tables.results import (
     RESULTS,
     ROBUSTNESS_CSV,
     _arm_label,
+    _main_job_repeats,
     _read_json,
     _summary_csv,
     per_sequence,
@@ -34,6 +35,13 @@ def _bench(name: str) -> Callable[[Path], dict[str, Any]]:
 def _bench_keys(name: str, template: str, *keys: str) -> Callable[[Path], str]:
     """``template`` filled in with the top-level ``keys`` of the bench JSON ``name``."""
     return lambda root: template.format(*(_bench(name)(root)[k] for k in keys))
+
+
+def _epoch_range(root: Path) -> tuple[float, float]:
+    """The fewest and most seconds of the main job's epochs over the runs that did the newest
+    run's work (:func:`~egofusion.report.docs_tables.results._main_job_repeats`)."""
+    seconds = [r[1]["stages_s"]["training_16_epochs"] for r in _main_job_repeats(root)]
+    return min(seconds), max(seconds)
 
 
 def _ahead(root: Path) -> str:
@@ -111,6 +119,12 @@ QUOTES: tuple[Quote, ...] = (
                 _bench(AMD_QUICK)(root)["host"]["gemm_fp32_gflops_end"],
             )
         ),
+    ),
+    Quote(
+        PERFORMANCE,
+        "from 319 to 427 s",
+        f"{BENCH}/main_job_*.json stages_s.training_16_epochs of the runs that did the same work",
+        lambda root: "from {:.0f} to {:.0f} s".format(*_epoch_range(root)),
     ),
     Quote(
         PERFORMANCE,
