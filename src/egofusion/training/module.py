@@ -82,6 +82,43 @@ class NonFiniteLossError(FloatingPointError):
     """Raised when the training loss becomes NaN or inf; train.py turns it into a clear stop."""
 
 
+class _EpochTerms:
+    """Batch-size weighted epoch means of one stage's loss terms (all but ``loss``), summed on
+    the device step by step and logged once at the epoch's end: a Lightning ``self.log`` call
+    costs about half a millisecond a step on a CPU (``benchmarks/bench_lightning_overhead.py``),
+    and the pose loss has five terms. Across DDP ranks the sums and weights are added before
+    dividing, as Lightning's own ``on_epoch`` means are."""
+
+    def __init__(self) -> None:
+        self.reset()
+
+    def reset(self) -> None:
+        self.names: tuple[str, ...] = ()
+        self.sums: torch.Tensor | None = None
+        self.weight = 0.0
+
+    def update(self, parts: Mapping[str, torch.Tensor], batch_size: int) -> None:
+        names = tuple(n for n in parts if n != "loss")
+        if not names:
+            return
+        values = torch.stack([parts[n].detach().float() for n in names]) * batch_size
+        if self.sums is None:
+            self.names, self.sums = names, values
+        elif names != self.names:
+            raise RuntimeError(f"loss terms changed within an epoch: {self.names} -> {names}")
+        else:
+            self.sums += values
+        self.weight += batch_size
+
+    def means(self, reduce_sum: Callable[[torch.Tensor], torch.Tensor]) -> dict[str, float]:
+        """``{term: epoch mean}`` ({} before any update); ``reduce_sum`` adds a tensor over the
+        ranks (the strategy's ``reduce(..., reduce_op="sum")``; the identity in one process)."""
+        if self.sums is None:
+            return {}
+        totals = reduce_sum(torch.cat([self.sums, self.sums.new_tensor([self.weight])]))
+        return dict(zip(self.names, (totals[:-1] / totals[-1]).tolist(), strict=True))
+
+
 class EgomotionModule(pl.LightningModule):
     """Trains and evaluates an egomotion network on 3-DoF relative poses.
 
@@ -136,6 +173,8 @@ class EgomotionModule(pl.LightningModule):
         self.val_loss_mean = MeanMetric()
         self.val_rpe_trans = MeanMetric()
         self.val_rpe_rot = MeanMetric()
+        # The loss terms' epoch means, logged at each epoch's end (_EpochTerms).
+        self._terms = {"train": _EpochTerms(), "val": _EpochTerms()}
         # Window models: (sequence, frame) -> windows of the validation set holding that pair.
         self._val_pair_counts: dict[tuple[str, int], int] | None = None
         # One entry per validation epoch: {"epoch", "loss", "rpe_trans", "rpe_rot", "score"}.
@@ -252,17 +291,15 @@ class EgomotionModule(pl.LightningModule):
             # Epoch values averaged over DDP ranks (a no-op in one process); steps stay local.
             sync_dist=not on_step,
         )
-        for name in parts:
-            if name != "loss":
-                self.log(
-                    f"{stage}/loss_{name}",
-                    parts[name],
-                    on_step=False,
-                    on_epoch=True,
-                    batch_size=batch_size,
-                    sync_dist=True,
-                )
+        self._terms[stage].update(parts, batch_size)
         return loss
+
+    def _log_terms(self, stage: str) -> None:
+        """``<stage>/loss_<term>``: the epoch means of the loss terms (see ``_EpochTerms``)."""
+        means = self._terms[stage].means(lambda t: self.trainer.strategy.reduce(t, reduce_op="sum"))
+        for name, value in means.items():
+            self.log(f"{stage}/loss_{name}", value, on_epoch=True)
+        self._terms[stage].reset()
 
     # ------------------------------------------------------------------ Lightning hooks
     def training_step(self, batch: Mapping[str, Any], batch_idx: int) -> torch.Tensor:
@@ -271,9 +308,13 @@ class EgomotionModule(pl.LightningModule):
     def validation_step(self, batch: Mapping[str, Any], batch_idx: int) -> torch.Tensor:
         return self._shared_step(batch, "val")
 
+    def on_train_epoch_start(self) -> None:
+        self._terms["train"].reset()
+
     def on_train_epoch_end(self) -> None:
         opt = self.optimizers(use_pl_optimizer=False)
         self.log("train/lr", opt.param_groups[0]["lr"], on_epoch=True)
+        self._log_terms("train")
 
     def on_test_epoch_start(self) -> None:
         self._test_predictions = defaultdict(dict)
@@ -325,6 +366,7 @@ class EgomotionModule(pl.LightningModule):
     def on_validation_epoch_start(self) -> None:
         for metric in (self.val_loss_mean, self.val_rpe_trans, self.val_rpe_rot):
             metric.reset()
+        self._terms["val"].reset()
         loaders = self.trainer.val_dataloaders
         loader = loaders[0] if isinstance(loaders, list | tuple) and loaders else loaders
         self._val_pair_counts = window_pair_counts(getattr(loader, "dataset", None))
@@ -349,6 +391,7 @@ class EgomotionModule(pl.LightningModule):
     def on_validation_epoch_end(self) -> None:
         if self.trainer.sanity_checking or self.val_rpe_trans.update_count == 0:
             return
+        self._log_terms("val")
         val_loss = float(self.val_loss_mean.compute())
         rpe_trans = float(self.val_rpe_trans.compute())
         rpe_rot = float(self.val_rpe_rot.compute())
