@@ -174,7 +174,7 @@ def fresh_clone(root: Path, page: Path) -> str:
     repeats = [r[1]["wall_s_total"] for r in _main_job_repeats(root)]
     if len(repeats) > 1:
         line += (
-            f"; {len(repeats)} runs there with bitwise the same test metrics took "
+            f"; {len(repeats)} runs there whose model had bitwise the same test metrics took "
             f"{min(repeats):.0f}-{max(repeats):.0f} s, as the shared machine's speed moved "
             f"([PERFORMANCE](docs/PERFORMANCE.md#the-main-job))"
         )
