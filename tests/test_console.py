@@ -76,6 +76,24 @@ def test_warnings_become_one_line_log_records_once_per_place(caplog):
     assert message.startswith("test_console: too short (RuntimeWarning, tests/test_console.py:")
 
 
+def test_numexprs_thread_count_line_is_dropped():
+    """pandas imports numexpr, which logs "NumExpr defaulting to N threads" at INFO: in a run
+    whose tables import pandas after Hydra's logging is set up, that line reached the console."""
+    from egofusion.pipeline.runtime import quiet_lightning
+
+    root, logger = logging.getLogger(), logging.getLogger("numexpr.utils")
+    saved = root.level, logger.level
+    try:
+        root.setLevel(logging.INFO)
+        logger.setLevel(logging.NOTSET)
+        quiet_lightning()
+        assert not logger.isEnabledFor(logging.INFO)
+        assert logger.isEnabledFor(logging.WARNING)
+    finally:
+        root.setLevel(saved[0])
+        logger.setLevel(saved[1])
+
+
 @pytest.mark.parametrize(
     "message, kept",
     [

@@ -21,8 +21,8 @@ def quiet_lightning() -> None:
 
     Lightning attaches its own stream handler to ``lightning.pytorch`` and
     ``lightning.fabric``; with propagation on as well, every line appeared twice. Its tips
-    (litlogger) and the warnings that don't concern a user of this project are dropped, and
-    Python warnings become one-line log records.
+    (litlogger), numexpr's thread count and the warnings that don't concern a user of this
+    project are dropped, and Python warnings become one-line log records.
     """
     for name in (
         "lightning",
@@ -40,6 +40,8 @@ def quiet_lightning() -> None:
         "lightning.fabric.utilities.rank_zero",
     ):
         logging.getLogger(name).addFilter(_drop_tips)
+    # pandas imports numexpr, which logs its thread count at INFO on import.
+    logging.getLogger("numexpr.utils").setLevel(logging.WARNING)
     warnings.filterwarnings("ignore", message=r".*isinstance\(treespec, LeafSpec\).*")
     warnings.filterwarnings("ignore", message=r".*does not have many workers.*")
     warnings.filterwarnings("ignore", message=r".*litlogger.*")
