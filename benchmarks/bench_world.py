@@ -18,7 +18,8 @@ would change (each changes the world's bytes, so its version and every published
 The figures: build seconds; each stage's median ms a frame with its range; each renderer
 step's share of the render time; and ``world_s_estimate``: the default world's frame count
 (``SynthPreset.n_frames`` over its sequences, 03 without LiDAR) times the per-frame total,
-divided by the 2 processes ``generate_world`` uses on 2 cores. Writes
+divided by the processes ``generate_world`` uses here (one per usable core), recorded as
+``world_processes``. Writes
 ``docs/results/bench/world_<cpu>_<date>.json`` (atomically; ``--out`` elsewhere) with the host
 block and a provenance block.
 """
@@ -27,6 +28,7 @@ from __future__ import annotations
 
 import argparse
 import cProfile
+import os
 import pstats
 import statistics
 import sys
@@ -152,7 +154,11 @@ def main(argv: list[str] | None = None) -> int:
     no_lidar = n.get("03", 0)
     frame_ms = per_frame["camera"] + per_frame["png"]
     scan_ms = per_frame["lidar"] + per_frame["scan"]
-    estimate = (sum(n.values()) * frame_ms + (sum(n.values()) - no_lidar) * scan_ms) / 1e3 / 2
+    affinity = getattr(os, "sched_getaffinity", None)
+    processes = len(affinity(0)) if affinity else os.cpu_count() or 1  # as generate_world
+    estimate = (
+        (sum(n.values()) * frame_ms + (sum(n.values()) - no_lidar) * scan_ms) / 1e3 / processes
+    )
     result = {
         "benchmark": "bench_world",
         "preset": a.preset,
@@ -173,6 +179,7 @@ def main(argv: list[str] | None = None) -> int:
         "variants": variants,
         "world_frames": sum(n.values()),
         "world_s_estimate": round(estimate, 1),
+        "world_processes": processes,
         "host": host,
     }
     print(f"CPU: {host['cpu_model']}, 1 thread; sequence {world.seq_id}, {frames} frames")
@@ -193,7 +200,8 @@ def main(argv: list[str] | None = None) -> int:
             f"{v['render_over_preset_max']:.2f}] of the preset's"
         )
     print(
-        f"the {preset.name} world ({result['world_frames']} frames) at this rate on 2 processes: "
+        f"the {preset.name} world ({result['world_frames']} frames) at this rate on "
+        f"{processes} processes: "
         f"about {estimate:.0f} s"
     )
     publish(result, "world", BENCH, out=a.out, started=started)

@@ -446,3 +446,62 @@ def test_a_standing_car_sees_a_still_world():
     assert np.array_equal(a.image[static], b.image[static])
     sa, sb = a.scan[~a.scan_dynamic], b.scan[~b.scan_dynamic]
     assert len(sa) == len(sb) and np.allclose(sa, sb, atol=1e-4)
+
+
+# --------------------------------------------------------------------------- render tasks
+
+
+def _files(root: Path) -> dict[str, bytes]:
+    """Every file of a world but its wall-clock timings, by relative path."""
+    return {
+        str(p.relative_to(root)): p.read_bytes()
+        for p in sorted(root.rglob("*"))
+        if p.is_file() and p.name != "synth_timings.json"
+    }
+
+
+@pytest.mark.parametrize("workers", [1, 2, 8, 16])
+def test_render_tasks_cover_every_frame_once_longest_first(workers):
+    from egofusion.data.synth.presets import PRESETS as ALL
+    from egofusion.data.synth.world import MIN_TASK_FRAMES, render_tasks
+
+    for preset in (ALL["default"], ALL["full"], TINY):
+        seqs = list(preset.sequences)
+        tasks = render_tasks(preset, seqs, workers)
+        for s in seqs:
+            runs = sorted((a, b) for t, a, b in tasks if t == s)
+            assert runs[0][0] == 0 and runs[-1][1] == preset.n_frames(s), (preset.name, s)
+            assert all(b0 == a1 for (_, b0), (a1, _) in zip(runs[:-1], runs[1:], strict=True)), runs
+            if len(runs) > 1:
+                assert min(b - a for a, b in runs) >= MIN_TASK_FRAMES
+        lengths = [b - a for _, a, b in tasks]
+        assert lengths == sorted(lengths, reverse=True)
+    # One process renders whole sequences; many split the 600-frame test sequences, so that
+    # no task is more than a fraction of a process's share of the default world.
+    default = ALL["default"]
+    assert len(render_tasks(default, list(default.sequences), 1)) == 11
+    if workers >= 8:
+        tasks = render_tasks(default, list(default.sequences), workers)
+        share = sum(default.n_frames(s) for s in default.sequences) / workers
+        assert max(b - a for _, a, b in tasks) <= share / 2
+
+
+def test_split_sequences_are_byte_identical_to_one_process(tmp_path):
+    """A sequence cut into runs of frames across two processes (each building it) writes the
+    same bytes as one process writing it whole."""
+    from dataclasses import replace
+
+    from egofusion.data.synth.world import render_tasks
+
+    preset = replace(TINY, name="tiny-long", frames={"00": 64, "03": 40}, sequences=("00", "03"))
+    assert [(s, a, b) for s, a, b in render_tasks(preset, ["00", "03"], 2)] == [
+        ("03", 0, 40), ("00", 0, 32), ("00", 32, 64)
+    ]  # fmt: skip
+    two = generate_world(tmp_path / "two", preset, 0, progress=False, workers=2)
+    one = generate_world(tmp_path / "one", preset, 0, progress=False, workers=1)
+    fa, fb = _files(two), _files(one)
+    assert fa.keys() == fb.keys()
+    assert len([k for k in fa if k.endswith(".png")]) == 64 + 40
+    assert [k for k in fa if fa[k] != fb[k]] == []
+    timings = json.loads((two / "synth_timings.json").read_text())
+    assert set(timings) >= {"00", "03"} and timings["00"] > 0

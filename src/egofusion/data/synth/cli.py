@@ -25,7 +25,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--sequences", default=None, help="e.g. 00-10 or 00,04,09 (default: the preset's)"
     )
-    ap.add_argument("--workers", type=int, default=None, help="processes (default: up to 2)")
+    ap.add_argument(
+        "--workers",
+        type=int,
+        default=None,
+        help="processes (default: one per usable core for worlds over 200 frames)",
+    )
     ap.add_argument("--no-progress", action="store_true", help="no progress bar")
     ap.add_argument(
         "--sensor-noise",

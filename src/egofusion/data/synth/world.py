@@ -64,6 +64,7 @@ __all__ = [
     "ensure_world",
     "world_dir",
     "is_complete",
+    "render_tasks",
 ]
 
 MANIFEST = "synth_manifest.json"
@@ -277,12 +278,13 @@ def generate_world(
     preset does not list gets a length scaled from the default preset's, see
     ``SynthPreset.n_frames``). ``sensor_noise``: "kitti" (default) or "none" (perfect sensors),
     see sensors.py. Deterministic in ``seed``: the random streams are seeded from
-    ``(seed, sequence, stage)``, so the bytes do not depend on ``workers`` (processes, one
-    sequence each; default: up to 2 for worlds of more than 200 frames, where the start-up of a
-    process pays off). If another process is building the same folder, this one waits and
-    returns that world when it is the one asked for. ``randomize``: the randomized world, each
-    sequence in its own drawn look (randomize.py; recorded in the manifest and in
-    ``sequences/NN/appearance.json``).
+    ``(seed, sequence, stage)`` and each frame's sensor noise from ``(seed, sequence, frame)``,
+    so the bytes do not depend on ``workers`` (processes rendering runs of consecutive frames,
+    :func:`render_tasks`; default: one per core this process may use, for worlds of more than
+    200 frames, where the start-up of a process pays off). If another process is building the
+    same folder, this one waits and returns that world when it is the one asked for.
+    ``randomize``: the randomized world, each sequence in its own drawn look (randomize.py;
+    recorded in the manifest and in ``sequences/NN/appearance.json``).
     """
     p = get_preset(preset)
     noise = get_sensor_noise(sensor_noise)
@@ -305,7 +307,7 @@ def _build(out_dir: Path, p: SynthPreset, seed: int, seqs: list[str], noise: Sen
     tmp.mkdir()
     total = sum(p.n_frames(s) for s in seqs)
     if workers is None:
-        workers = min(2, os.cpu_count() or 1, len(seqs)) if total > 200 else 1
+        workers = _usable_cores() if total > 200 else 1
     try:
         t_start = time.perf_counter()
         label = f"synth {p.name} seed {seed}" + (" randomized" if randomize else "")
@@ -349,33 +351,83 @@ def _generate_sequence(
     return time.perf_counter() - t0
 
 
+def _usable_cores() -> int:
+    """The cores this process may run on (its CPU affinity where the OS tells it)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not Linux
+        return os.cpu_count() or 1
+
+
+#: The fewest frames a render task covers: below this the sequence's build (trajectory, scene,
+#: Embree scenes: about a second at the default preset) outweighs what splitting gains.
+MIN_TASK_FRAMES = 30
+
+
+def render_tasks(p: SynthPreset, seqs: list[str], workers: int) -> list[tuple[str, int, int]]:
+    """``(sequence, first frame, stop)`` runs of consecutive frames for ``workers`` processes,
+    longest first (the longest-processing-time rule, so the processes finish together).
+
+    A sequence longer than about a quarter of a process's share of the world's frames is cut
+    into equal runs (at least :data:`MIN_TASK_FRAMES` each), so that no single sequence bounds
+    the world's time on a machine with many cores: 2 processes render the default world's
+    600-frame test sequences in three runs each, 8 in nine. Frames are independent (each
+    frame's sensor noise has its own seed), so the bytes do not depend on the cut.
+    """
+    total = sum(p.n_frames(s) for s in seqs)
+    size = max(MIN_TASK_FRAMES, -(-total // (4 * max(1, workers))))
+    tasks = []
+    for s in seqs:
+        n = p.n_frames(s)
+        parts = max(1, round(n / size))
+        cuts = [n * k // parts for k in range(parts + 1)]
+        tasks += [(s, a, b) for a, b in zip(cuts[:-1], cuts[1:], strict=True)]
+    return sorted(tasks, key=lambda t: t[2] - t[1], reverse=True)
+
+
 _TICKS = None  # the worker's progress queue (set by _init_worker)
+_BUILT: tuple[tuple, SequenceWorld] | None = None  # the worker's last built sequence
 
 
 def _init_worker(queue, parent_pid: int) -> None:
     """Worker start: die with the parent (``egofusion.processes.die_with_parent``), keep the
-    progress queue. No multiprocessing Manager: its server process would outlive a killed
-    parent."""
+    progress queue, OpenCV at one thread (the processes already use every core). No
+    multiprocessing Manager: its server process would outlive a killed parent."""
+    import cv2
+
     from egofusion.processes import die_with_parent
 
     global _TICKS
     _TICKS = queue
+    cv2.setNumThreads(1)
     die_with_parent(parent_pid)
 
 
-def _worker(seq: str, preset: str | SynthPreset, seed: int, noise: str | SensorNoise,
-            root: str, randomize: bool = False) -> float:  # fmt: skip
-    return _generate_sequence(
-        seq, get_preset(preset), seed, get_sensor_noise(noise), Path(root), lambda: _TICKS.put(1),
-        randomize,
-    )  # fmt: skip
+def _worker(seq: str, start: int, stop: int, preset: str | SynthPreset, seed: int,
+            noise: str | SensorNoise, root: str, randomize: bool = False) -> float:  # fmt: skip
+    """Render frames ``start:stop`` of ``seq`` (and, with frame 0, the sequence's own files);
+    consecutive tasks of one sequence reuse the worker's build of it."""
+    global _BUILT
+    t0 = time.perf_counter()
+    key = (seq, preset, seed, noise, randomize)
+    if _BUILT is None or _BUILT[0] != key:
+        _BUILT = None  # free the previous sequence first
+        world = build_sequence(seq, get_preset(preset), seed, sensor_noise=get_sensor_noise(noise),
+                               randomize=randomize)  # fmt: skip
+        _BUILT = (key, world)
+    world = _BUILT[1]
+    if start == 0:
+        _write_sequence_files(world, Path(root))
+    _write_frames(world, Path(root), range(start, stop), lambda: _TICKS.put(1))
+    return time.perf_counter() - t0
 
 
 def _generate_parallel(
     seqs, p: SynthPreset, seed: int, noise: SensorNoise, root: Path, advance, workers: int,
     randomize: bool = False,
 ) -> dict:  # fmt: skip
-    """One sequence per task in ``workers`` spawned processes; frame ticks come back by queue."""
+    """The :func:`render_tasks` in ``workers`` spawned processes; frame ticks come back by
+    queue. Returns each sequence's seconds, summed over its tasks."""
     import multiprocessing as mp
     import queue as queue_mod
     from concurrent.futures import ProcessPoolExecutor
@@ -383,15 +435,17 @@ def _generate_parallel(
     ctx = mp.get_context("spawn")  # safe even if the caller has threads (torch, rich)
     preset_arg = p.name if PRESETS_BY_NAME.get(p.name) is p else p
     noise_arg = noise.name if SENSOR_NOISE.get(noise.name) is noise else noise
-    # Longest sequences first, so the two processes finish at about the same time.
-    order = sorted(seqs, key=p.n_frames, reverse=True)
+    tasks = render_tasks(p, seqs, workers)
+    for s in seqs:  # before any task writes into them
+        _make_sequence_dirs(root, s)
     q = ctx.Queue()
     with ProcessPoolExecutor(
-        workers, mp_context=ctx, initializer=_init_worker, initargs=(q, os.getpid())
-    ) as pool:
+        min(workers, len(tasks)), mp_context=ctx, initializer=_init_worker,
+        initargs=(q, os.getpid()),
+    ) as pool:  # fmt: skip
         futures = {
-            s: pool.submit(_worker, s, preset_arg, seed, noise_arg, str(root), randomize)
-            for s in order
+            t: pool.submit(_worker, *t, preset_arg, seed, noise_arg, str(root), randomize)
+            for t in tasks
         }
         pending = set(futures.values())
         while pending:
@@ -407,27 +461,46 @@ def _generate_parallel(
                 advance()
             except queue_mod.Empty:
                 break
-        return {s: futures[s].result() for s in seqs}
+        seconds = {s: 0.0 for s in seqs}
+        for (s, _, _), future in futures.items():
+            seconds[s] += future.result()
+        return seconds
 
 
-def _write_sequence(world: SequenceWorld, root: Path, advance) -> None:
-    """Write one sequence's calib, times, poses, IMU, images and (unless 03) scans under
-    ``root``."""
-    seq_dir = root / "sequences" / world.seq_id
-    (seq_dir / "image_2").mkdir(parents=True)
-    if world.has_velodyne:
-        (seq_dir / "velodyne").mkdir()
+def _make_sequence_dirs(root: Path, seq_id: str) -> Path:
+    seq_dir = root / "sequences" / seq_id
+    (seq_dir / "image_2").mkdir(parents=True, exist_ok=True)
+    if seq_id not in NO_VELODYNE:
+        (seq_dir / "velodyne").mkdir(exist_ok=True)
+    return seq_dir
+
+
+def _write_sequence_files(world: SequenceWorld, root: Path) -> None:
+    """One sequence's calib, times, poses and IMU under ``root``."""
+    seq_dir = _make_sequence_dirs(root, world.seq_id)
     write_calib(seq_dir / "calib.txt", world.calib, write_scale=True)
     write_times(seq_dir / "times.txt", world.trajectory.times)
     write_poses(root / "poses" / f"{world.seq_id}.txt", world.trajectory.T_w_cam0)
     r = world.renderer  # its sensor models and seed are the world's
     write_sequence_imu(seq_dir, world.trajectory, world.calib.T_cam0_velo, r.noise.imu, r.seed)
-    for i in range(len(world.trajectory.times)):
+
+
+def _write_frames(world: SequenceWorld, root: Path, frames: range, advance) -> None:
+    """Render and write frames ``frames`` of one sequence: images and (unless 03) scans."""
+    seq_dir = _make_sequence_dirs(root, world.seq_id)
+    for i in frames:
         fr = world.renderer.render(i, lidar=world.has_velodyne)
         write_image(seq_dir / "image_2" / f"{i:06d}.png", fr.image)
         if world.has_velodyne:
             write_velodyne(seq_dir / "velodyne" / f"{i:06d}.bin", fr.scan)
         advance()
+
+
+def _write_sequence(world: SequenceWorld, root: Path, advance) -> None:
+    """Write one sequence's calib, times, poses, IMU, images and (unless 03) scans under
+    ``root``."""
+    _write_sequence_files(world, root)
+    _write_frames(world, root, range(len(world.trajectory.times)), advance)
 
 
 class _progress:
