@@ -505,3 +505,26 @@ def test_split_sequences_are_byte_identical_to_one_process(tmp_path):
     assert [k for k in fa if fa[k] != fb[k]] == []
     timings = json.loads((two / "synth_timings.json").read_text())
     assert set(timings) >= {"00", "03"} and timings["00"] > 0
+
+
+def test_default_workers_follow_the_cores_and_the_memory(monkeypatch, tmp_path):
+    import builtins
+
+    import egofusion.data.synth.world as world
+
+    monkeypatch.setattr(world.os, "sched_getaffinity", lambda pid: set(range(16)), raising=False)
+    meminfo = tmp_path / "meminfo"
+    real_open = builtins.open
+
+    def fake_open(path, *args, **kwargs):
+        return real_open(meminfo if path == "/proc/meminfo" else path, *args, **kwargs)
+
+    monkeypatch.setattr(builtins, "open", fake_open)
+    meminfo.write_text("MemTotal: 67108864 kB\nMemAvailable: 33554432 kB\n")  # 32 GiB
+    assert world._default_workers() == 16
+    meminfo.write_text("MemTotal: 4194304 kB\nMemAvailable: 2097152 kB\n")  # 2 GiB
+    assert world._default_workers() == 2 * 2**30 // world.WORKER_MEMORY_BYTES == 4
+    meminfo.write_text("MemAvailable: 1 kB\n")
+    assert world._default_workers() == 1
+    meminfo.unlink()  # no /proc: the cores alone
+    assert world._default_workers() == 16

@@ -280,9 +280,10 @@ def generate_world(
     see sensors.py. Deterministic in ``seed``: the random streams are seeded from
     ``(seed, sequence, stage)`` and each frame's sensor noise from ``(seed, sequence, frame)``,
     so the bytes do not depend on ``workers`` (processes rendering runs of consecutive frames,
-    :func:`render_tasks`; default: one per core this process may use, for worlds of more than
-    200 frames, where the start-up of a process pays off). If another process is building the
-    same folder, this one waits and returns that world when it is the one asked for.
+    :func:`render_tasks`; default: one per core this process may use, as memory allows, for
+    worlds of more than 200 frames, where the start-up of a process pays off). If another
+    process is building the same folder, this one waits and returns that world when it is the
+    one asked for.
     ``randomize``: the randomized world, each sequence in its own drawn look (randomize.py;
     recorded in the manifest and in ``sequences/NN/appearance.json``).
     """
@@ -307,7 +308,7 @@ def _build(out_dir: Path, p: SynthPreset, seed: int, seqs: list[str], noise: Sen
     tmp.mkdir()
     total = sum(p.n_frames(s) for s in seqs)
     if workers is None:
-        workers = _usable_cores() if total > 200 else 1
+        workers = _default_workers() if total > 200 else 1
     try:
         t_start = time.perf_counter()
         label = f"synth {p.name} seed {seed}" + (" randomized" if randomize else "")
@@ -351,12 +352,22 @@ def _generate_sequence(
     return time.perf_counter() - t0
 
 
-def _usable_cores() -> int:
-    """The cores this process may run on (its CPU affinity where the OS tells it)."""
+#: Memory to allow a render process: one peaked at 186 MB at the default preset and 369 MB at
+#: the full (KITTI-size) one, while rendering sequence 09.
+WORKER_MEMORY_BYTES = 512 * 2**20
+
+
+def _default_workers() -> int:
+    """One render process per core this process may run on (its CPU affinity where the OS
+    tells it), as many as the available memory holds at :data:`WORKER_MEMORY_BYTES` each."""
+    affinity = getattr(os, "sched_getaffinity", None)
+    cores = len(affinity(0)) if affinity else os.cpu_count() or 1
     try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # not Linux
-        return os.cpu_count() or 1
+        with open("/proc/meminfo", encoding="ascii") as f:
+            kib = next(int(line.split()[1]) for line in f if line.startswith("MemAvailable:"))
+    except (OSError, StopIteration, ValueError):  # not Linux: the cores alone
+        return cores
+    return max(1, min(cores, kib * 1024 // WORKER_MEMORY_BYTES))
 
 
 #: The fewest frames a render task covers: below this the sequence's build (trajectory, scene,
