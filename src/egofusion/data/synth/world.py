@@ -371,7 +371,7 @@ def _default_workers() -> int:
 
 
 #: The fewest frames a render task covers: below this the sequence's build (trajectory, scene,
-#: Embree scenes: about a second at the default preset) outweighs what splitting gains.
+#: Embree scenes: 0.3-0.6 s at the default preset) outweighs what splitting gains.
 MIN_TASK_FRAMES = 30
 
 
@@ -382,7 +382,7 @@ def render_tasks(p: SynthPreset, seqs: list[str], workers: int) -> list[tuple[st
     A sequence longer than about a quarter of a process's share of the world's frames is cut
     into equal runs (at least :data:`MIN_TASK_FRAMES` each), so that no single sequence bounds
     the world's time on a machine with many cores: 2 processes render the default world's
-    600-frame test sequences in three runs each, 8 in nine. Frames are independent (each
+    600-frame test sequences in two runs each, 8 in nine. Frames are independent (each
     frame's sensor noise has its own seed), so the bytes do not depend on the cut.
     """
     total = sum(p.n_frames(s) for s in seqs)
