@@ -480,6 +480,11 @@ def test_render_tasks_cover_every_frame_once_longest_first(workers):
     # no task is more than a fraction of a process's share of the default world.
     default = ALL["default"]
     assert len(render_tasks(default, list(default.sequences), 1)) == 11
+    runs_of_09 = {
+        w: sum(t == "09" for t, _, _ in render_tasks(default, list(default.sequences), w))
+        for w in (2, 8)
+    }
+    assert runs_of_09 == {2: 2, 8: 9}  # as world.render_tasks' docstring says
     if workers >= 8:
         tasks = render_tasks(default, list(default.sequences), workers)
         share = sum(default.n_frames(s) for s in default.sequences) / workers
