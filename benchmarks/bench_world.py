@@ -18,7 +18,7 @@ would change (each changes the world's bytes, so its version and every published
 The figures: build seconds; each stage's median ms a frame with its range; each renderer
 step's share of the render time; and ``world_s_estimate``: the default world's frame count
 (``SynthPreset.n_frames`` over its sequences, 03 without LiDAR) times the per-frame total,
-divided by the processes ``generate_world`` uses here (one per usable core), recorded as
+divided by the processes ``generate_world`` uses here (``world.default_workers``), recorded as
 ``world_processes``. Writes
 ``docs/results/bench/world_<cpu>_<date>.json`` (atomically; ``--out`` elsewhere) with the host
 block and a provenance block.
@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import argparse
 import cProfile
-import os
 import pstats
 import statistics
 import sys
@@ -61,7 +60,7 @@ def main(argv: list[str] | None = None) -> int:
     from egofusion.bench.suite import host_info
     from egofusion.data.kitti_writers import write_image, write_velodyne
     from egofusion.data.synth.presets import get_preset
-    from egofusion.data.synth.world import build_sequence
+    from egofusion.data.synth.world import build_sequence, default_workers
 
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--sequence", default="00")
@@ -154,8 +153,7 @@ def main(argv: list[str] | None = None) -> int:
     no_lidar = n.get("03", 0)
     frame_ms = per_frame["camera"] + per_frame["png"]
     scan_ms = per_frame["lidar"] + per_frame["scan"]
-    affinity = getattr(os, "sched_getaffinity", None)
-    processes = len(affinity(0)) if affinity else os.cpu_count() or 1  # as generate_world
+    processes = default_workers()  # what generate_world uses here
     estimate = (
         (sum(n.values()) * frame_ms + (sum(n.values()) - no_lidar) * scan_ms) / 1e3 / processes
     )

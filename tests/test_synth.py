@@ -517,7 +517,7 @@ def test_default_workers_follow_the_cores_and_the_memory(monkeypatch, tmp_path):
 
     import egofusion.data.synth.world as world
 
-    monkeypatch.setattr(world.os, "sched_getaffinity", lambda pid: set(range(16)), raising=False)
+    monkeypatch.setattr(world, "available_cores", lambda: 16)
     meminfo = tmp_path / "meminfo"
     real_open = builtins.open
 
@@ -526,10 +526,10 @@ def test_default_workers_follow_the_cores_and_the_memory(monkeypatch, tmp_path):
 
     monkeypatch.setattr(builtins, "open", fake_open)
     meminfo.write_text("MemTotal: 67108864 kB\nMemAvailable: 33554432 kB\n")  # 32 GiB
-    assert world._default_workers() == 16
+    assert world.default_workers() == 16
     meminfo.write_text("MemTotal: 4194304 kB\nMemAvailable: 2097152 kB\n")  # 2 GiB
-    assert world._default_workers() == 2 * 2**30 // world.WORKER_MEMORY_BYTES == 4
+    assert world.default_workers() == 2 * 2**30 // world.WORKER_MEMORY_BYTES == 4
     meminfo.write_text("MemAvailable: 1 kB\n")
-    assert world._default_workers() == 1
+    assert world.default_workers() == 1
     meminfo.unlink()  # no /proc: the cores alone
-    assert world._default_workers() == 16
+    assert world.default_workers() == 16

@@ -27,6 +27,7 @@ __all__ = [
     "cpu_flags",
     "native_precision",
     "host_cpu",
+    "available_cores",
     "cpu_slug",
     "probe_gemm_gflops",
     "precision_status",
@@ -90,6 +91,15 @@ def native_precision(precision: str) -> bool:
         raise ValueError(f"precision must be one of {sorted(NATIVE_FLAGS)}, got {precision!r}")
     wanted = NATIVE_FLAGS[precision]
     return not wanted or bool(cpu_flags() & set(wanted))
+
+
+def available_cores() -> int:
+    """The cores this process may run on: its CPU affinity where the OS tells it (a job's
+    allocation under SLURM or taskset), else the machine's count."""
+    import os
+
+    affinity = getattr(os, "sched_getaffinity", None)
+    return len(affinity(0)) if affinity else os.cpu_count() or 1
 
 
 def host_cpu() -> dict[str, Any]:

@@ -41,6 +41,7 @@ import numpy as np
 
 from egofusion.bench.stats import spread
 from egofusion.export.accuracy import CANDIDATES, torch_engine, verdict
+from egofusion.hardware import available_cores
 
 __all__ = [
     "ENGINE_KEYS",
@@ -440,7 +441,7 @@ def measure_engine(
         work = Path(tempfile.mkdtemp(prefix="egofusion-engine-"))
     work = Path(work)
     work.mkdir(parents=True, exist_ok=True)
-    threads = len(os.sched_getaffinity(0))
+    threads = available_cores()
     rounds = 5 if quick else 15
     n_frames = 8 if quick else 24
 

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import contextlib
-import os
 import threading
 from collections.abc import Iterator
 from concurrent.futures import Future
@@ -11,6 +10,7 @@ from concurrent.futures import Future
 import numpy as np
 
 from egofusion.data.frames import PrepConfig, make_flow
+from egofusion.hardware import available_cores
 
 __all__ = [
     "OPENCV_FLOW_WORKERS",
@@ -32,7 +32,7 @@ def default_flow_workers(config: PrepConfig) -> int:
     :data:`OPENCV_FLOW_WORKERS`), RAFT one."""
     if config.flow_method not in ("dis", "farneback"):
         return 1
-    return max(1, min(OPENCV_FLOW_WORKERS, len(os.sched_getaffinity(0))))
+    return max(1, min(OPENCV_FLOW_WORKERS, available_cores()))
 
 
 class PerThreadFlow:

@@ -32,6 +32,7 @@ from typing import Any
 import numpy as np
 
 from egofusion.export.meta import EngineMeta
+from egofusion.hardware import available_cores
 
 __all__ = [
     "BACKENDS",
@@ -185,7 +186,7 @@ def load_engine(
             f"backend={backend} cannot run {path.name}: onnxruntime/openvino run .onnx files, "
             "torchscript runs .pt files"
         )
-    threads = int(threads or len(os.sched_getaffinity(0)))
+    threads = int(threads or available_cores())
     if backend == "torchscript":
         return TorchScriptEngine(path, read_torchscript_meta(path), threads, precision)
     meta = read_onnx_meta(path)

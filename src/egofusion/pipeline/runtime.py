@@ -11,6 +11,7 @@ from pathlib import Path
 
 from omegaconf import DictConfig
 
+from egofusion.hardware import available_cores
 from egofusion.metrics.odometry import ROTATION_ANGLES
 
 log = logging.getLogger("egofusion")
@@ -72,13 +73,6 @@ def _warning_as_log_line(message, category, filename, lineno, file=None, line=No
 
 
 _WARNED: set[tuple[str, str, str]] = set()
-
-
-def available_cores() -> int:
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # not Linux
-        return os.cpu_count() or 1
 
 
 def parallel_jobs(cfg: DictConfig) -> int:

@@ -53,6 +53,7 @@ from egofusion.data.synth.sensors import (
     get_sensor_noise,
 )
 from egofusion.data.synth.trajectory import MOTION_PROFILES, Trajectory, generate_trajectory
+from egofusion.hardware import available_cores
 
 __all__ = [
     "MANIFEST",
@@ -65,6 +66,7 @@ __all__ = [
     "world_dir",
     "is_complete",
     "render_tasks",
+    "default_workers",
 ]
 
 MANIFEST = "synth_manifest.json"
@@ -308,7 +310,7 @@ def _build(out_dir: Path, p: SynthPreset, seed: int, seqs: list[str], noise: Sen
     tmp.mkdir()
     total = sum(p.n_frames(s) for s in seqs)
     if workers is None:
-        workers = _default_workers() if total > 200 else 1
+        workers = default_workers() if total > 200 else 1
     try:
         t_start = time.perf_counter()
         label = f"synth {p.name} seed {seed}" + (" randomized" if randomize else "")
@@ -357,11 +359,10 @@ def _generate_sequence(
 WORKER_MEMORY_BYTES = 512 * 2**20
 
 
-def _default_workers() -> int:
-    """One render process per core this process may run on (its CPU affinity where the OS
-    tells it), as many as the available memory holds at :data:`WORKER_MEMORY_BYTES` each."""
-    affinity = getattr(os, "sched_getaffinity", None)
-    cores = len(affinity(0)) if affinity else os.cpu_count() or 1
+def default_workers() -> int:
+    """Render processes ``generate_world`` uses for a large world: one per core this process
+    may run on, as many as the available memory holds at :data:`WORKER_MEMORY_BYTES` each."""
+    cores = available_cores()
     try:
         with open("/proc/meminfo", encoding="ascii") as f:
             kib = next(int(line.split()[1]) for line in f if line.startswith("MemAvailable:"))

@@ -40,7 +40,8 @@ def _bench_keys(name: str, template: str, *keys: str) -> Callable[[Path], str]:
 def _epoch_range(root: Path) -> tuple[float, float]:
     """The fewest and most seconds of the main job's epochs over the runs that did the newest
     run's work (:func:`~egofusion.report.docs_tables.results._main_job_repeats`)."""
-    seconds = [r[1]["stages_s"]["training_16_epochs"] for r in _main_job_repeats(root)]
+    stages = [r[1]["stages_s"] for r in _main_job_repeats(root)]
+    seconds = [next(v for k, v in st.items() if k.startswith("training_")) for st in stages]
     return min(seconds), max(seconds)
 
 
